@@ -1,0 +1,178 @@
+"""PETSc SNES Newton on the exact Jacobian, with load stepping and automatic step cutting.
+
+The solver owns its options prefix; nothing is left in the global PETSc options database.
+A failed solve keeps the last converged load step in the unknowns and says why.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from petsc4py import PETSc
+
+import dolfinx.fem
+import dolfinx.fem.petsc
+
+from fenicsbeam.problem import BeamProblem
+
+__all__ = ["LoadStep", "SolveReport", "Solver", "jit_options"]
+
+_counter = itertools.count()
+
+_REASONS = {
+    v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)
+}
+
+
+def cache_dir() -> Path:
+    """JIT cache folder: ``$FENICSBEAM_CACHE_DIR``, else ``$XDG_CACHE_HOME/fenicsbeam``."""
+    if "FENICSBEAM_CACHE_DIR" in os.environ:
+        return Path(os.environ["FENICSBEAM_CACHE_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return base / "fenicsbeam"
+
+
+def jit_options() -> dict[str, Any]:
+    """CFFI JIT options: the cache folder, and a lock timeout long enough for a cold compile."""
+    return {"cache_dir": str(cache_dir()), "timeout": 600}
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """One converged load increment."""
+
+    load_factor: float
+    iterations: int
+    residual: float
+
+
+@dataclass
+class SolveReport:
+    """What a solve did.
+
+    Attributes:
+        converged: the full load (factor 1) was reached.
+        load_factor: the last converged load factor.
+        steps: converged load increments, in order.
+        message: why a solve stopped short (empty when converged).
+        timings: seconds spent in ``compile``, ``setup`` and ``solve``.
+    """
+
+    converged: bool
+    load_factor: float
+    steps: list[LoadStep] = field(default_factory=list)
+    message: str = ""
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def newton_iterations(self) -> int:
+        """Newton iterations summed over the converged steps."""
+        return sum(s.iterations for s in self.steps)
+
+
+class Solver:
+    """Newton-Raphson (SNES ``newtonls``, full steps) with LU (MUMPS) on a :class:`BeamProblem`.
+
+    Args:
+        problem: the discretised scene; its extra energies must be added before this.
+        petsc_options: options overriding the defaults, without prefix.
+    """
+
+    def __init__(self, problem: BeamProblem, *, petsc_options: dict[str, Any] | None = None):
+        """Compile the forms and create the SNES (collective)."""
+        self.problem = problem
+        opts = problem.scene.solver
+        t0 = time.perf_counter()
+        F = problem.residual()
+        J = problem.jacobian(F)
+        jit = jit_options()
+        self.F = dolfinx.fem.form(F, jit_options=jit)
+        self.J = dolfinx.fem.form(J, jit_options=jit)
+        t1 = time.perf_counter()
+        options: dict[str, Any] = {
+            "snes_type": "newtonls",
+            "snes_linesearch_type": "basic",
+            "snes_rtol": opts.rtol,
+            "snes_atol": 1e-300,
+            "snes_stol": opts.stol,
+            "snes_max_it": opts.max_iterations,
+            "snes_divergence_tolerance": 1e300,
+            "ksp_type": "preonly",
+            "pc_type": "lu",
+            "pc_factor_mat_solver_type": "mumps",
+        }
+        options.update(petsc_options or {})
+        self.prefix = f"fenicsbeam_{next(_counter)}_"
+        self._nlp = dolfinx.fem.petsc.NonlinearProblem(
+            self.F,
+            problem.w,
+            J=self.J,
+            bcs=problem.bcs,
+            petsc_options_prefix=self.prefix,
+            petsc_options=options,
+        )
+        self.snes = self._nlp.solver
+        self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
+        """One Newton solve at ``load_factor`` from the current state."""
+        self.problem.load_factor.value = load_factor
+        try:
+            self._nlp.solve()
+        except PETSc.Error as e:  # a factorisation failure: treat as divergence
+            return False, self.snes.getIterationNumber(), float("nan"), f"PETSc error {e}"
+        reason = self.snes.getConvergedReason()
+        residual = self.snes.getFunctionNorm()
+        return reason > 0, self.snes.getIterationNumber(), residual, _REASONS.get(reason, str(reason))
+
+    def solve(self, on_step: Callable[[LoadStep], None] | None = None) -> SolveReport:
+        """Apply the load in ``steps`` equal increments, halving an increment that fails.
+
+        Args:
+            on_step: called after each converged step (e.g. to write output).
+
+        Returns:
+            The report; on failure the unknowns hold the last converged step.
+        """
+        opts = self.problem.scene.solver
+        w = self.problem.w
+        t0 = time.perf_counter()
+        report = SolveReport(converged=False, load_factor=0.0, timings=dict(self.timings))
+        increment = 1.0 / opts.steps
+        cuts = 0
+        saved = w.x.array.copy()
+        while report.load_factor < 1.0:
+            target = min(1.0, report.load_factor + increment)
+            if 1.0 - target < 1e-12:
+                target = 1.0
+            ok, its, residual, why = self._try(target)
+            if ok:
+                step = LoadStep(target, its, residual)
+                report.steps.append(step)
+                report.load_factor = target
+                saved[:] = w.x.array
+                cuts = 0
+                increment = min(2 * increment, 1.0 / opts.steps)
+                if on_step is not None:
+                    on_step(step)
+                continue
+            w.x.array[:] = saved
+            cuts += 1
+            if cuts > opts.max_cuts:
+                report.message = (
+                    f"Newton failed at load factor {target:.6g} (last converged "
+                    f"{report.load_factor:.6g}) after {opts.max_cuts} step cuts: SNES {why}, "
+                    f"residual {residual:.3e}, {its} iterations"
+                )
+                break
+            increment /= 2
+        self.problem.load_factor.value = report.load_factor
+        report.converged = report.load_factor == 1.0
+        report.timings["solve"] = time.perf_counter() - t0
+        return report

@@ -1,0 +1,545 @@
+"""Tests of scene parsing and validation (no DOLFINx needed)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from fenicsbeam.scene import (
+    Arc,
+    Load,
+    Scene,
+    SceneError,
+    Section,
+    SolverOptions,
+    Support,
+    load_scene,
+    parse_scene,
+)
+
+# A valid beam as TOML key -> value text; cases change or drop keys.
+BEAM = {
+    "name": '"arm"',
+    "elements": "4",
+    "end": "[1, 0, 0]",
+    "EA": "10",
+    "GA": "5",
+    "GJ": "2",
+    "EI": "3",
+}
+
+
+def beam(drop: tuple[str, ...] = (), **changes: str | None) -> str:
+    """Return a ``[[beam]]`` table: BEAM without ``drop`` and with ``changes`` (None drops)."""
+    keys = {k: v for k, v in BEAM.items() if k not in drop} | changes
+    return "[[beam]]\n" + "".join(f"{k} = {v}\n" for k, v in keys.items() if v is not None)
+
+
+def material_beam(section: str | None, /, **changes: str | None) -> str:
+    """Return a ``[[beam]]`` table with material stiffness and the given section."""
+    direct = ("EA", "GA", "GJ", "EI")
+    return beam(drop=direct, **({"E": "1000", "G": "400", "section": section} | changes))
+
+
+def write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
+    """Write ``text`` to ``tmp_path / name`` and return the path."""
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+RING = "direction = [3, 0, 0], axis = [0, 0, -2]"
+SUPPORT = '[[support]]\nbeam = "arm"\nat = "start"\nkind = "clamp"\n'
+PIVOT = '[[support]]\nbeam = "arm"\nat = "end"\nkind = "pivot"\naxis = [0, 0, 2]\n'
+LOAD = '[[load]]\nbeam = "arm"\nat = "end"\n'
+
+
+def test_round_trip_direct_stiffness(tmp_path: Path) -> None:
+    text = (
+        "[solver]\ndegree = 3\nsteps = 5\nmax_iterations = 40\nmax_cuts = 0\nrtol = 1e-8\n"
+        "stol = 1\n"
+        + beam(
+            drop=("GA", "EI"),
+            GA1="4",
+            GA2="5.5",
+            EI1="3",
+            EI2="7",
+            start="[1, 2, 3]",
+            end="[2, 2, 3]",
+            normal="[0, 2, 0]",
+            force_per_length="[0, -1, 0]",
+        )
+        + beam(drop=("end",), name='"ring"', arc=f"{{radius = 2, angle = 90, {RING}}}")
+        + SUPPORT
+        + PIVOT
+        + 'stiffness = 2.5\n[[support]]\nbeam = "ring"\nat = "end"\nkind = "clamp"\n'
+        + LOAD
+        + "force = [1, 2, 3]\nmoment = [0, 0, 6.283185307179586]\nmoment_type = 'follower'\n"
+        + '[[load]]\nbeam = "ring"\nat = "start"\n'
+    )
+    scene = load_scene(write(tmp_path, text))
+    arm, ring = scene.beams
+    assert scene.source == str(tmp_path / "scene.toml")
+    assert scene.solver == SolverOptions(
+        degree=3, steps=5, max_iterations=40, max_cuts=0, rtol=1e-8, stol=1.0
+    )
+    assert arm.name == "arm" and arm.elements == 4
+    assert arm.start == (1.0, 2.0, 3.0) and arm.end == (2.0, 2.0, 3.0)
+    assert arm.arc is None and arm.mesh is None
+    assert arm.normal == (0.0, 2.0, 0.0)
+    assert arm.force_per_length == (0.0, -1.0, 0.0)
+    assert all(type(x) is float for x in (*arm.start, *arm.end, *arm.force_per_length))
+    assert arm.section == Section(EA=10, GA1=4, GA2=5.5, GJ=2, EI1=3, EI2=7)
+    assert ring.end is None and ring.normal is None and ring.start == (0.0, 0.0, 0.0)
+    assert ring.arc == Arc(radius=2.0, angle=90.0, direction=(1.0, 0.0, 0.0), axis=(0, 0, -1.0))
+    assert ring.arc.length == pytest.approx(math.pi)
+    assert ring.section == Section(EA=10, GA1=5, GA2=5, GJ=2, EI1=3, EI2=3)
+    assert scene.supports == (
+        Support(beam="arm", at="start", kind="clamp"),
+        Support(beam="arm", at="end", kind="pivot", axis=(0.0, 0.0, 1.0), stiffness=2.5),
+        Support(beam="ring", at="end", kind="clamp"),
+    )
+    assert scene.loads == (
+        Load(
+            beam="arm",
+            at="end",
+            force=(1, 2, 3),
+            moment=(0, 0, 2 * math.pi),
+            moment_type="follower",
+        ),
+        Load(beam="ring", at="start"),
+    )
+    assert scene.beam("ring") is ring
+
+
+def test_defaults() -> None:
+    scene = parse_scene(
+        {
+            "beam": [
+                {"name": "b", "elements": 1, "end": [0, 0, 1], "EA": 1, "GA": 1, "GJ": 1, "EI": 1}
+            ]
+        }
+    )
+    assert scene == Scene(beams=scene.beams)
+    assert scene.solver == SolverOptions()
+    assert scene.source == "<scene>"
+    assert scene.beams[0].force_per_length == (0.0, 0.0, 0.0)
+
+
+def test_rectangle_section(tmp_path: Path) -> None:
+    scene = load_scene(
+        write(tmp_path, material_beam('{shape = "rectangle", width = 2, height = 1}'))
+    )
+    # E = 1000, G = 400, A = 2, I1 = 2 * 1 / 12, I2 = 1 * 8 / 12, shear factor 5/6,
+    # J (Roark, a = 1, b = 0.5) = 0.125 * (16/3 - 3.36 * 0.5 * (1 - 0.0625 / 12)) = 0.45776041...
+    section = scene.beams[0].section
+    assert section.EA == pytest.approx(2000.0)
+    assert section.GA1 == section.GA2 == pytest.approx(2000.0 / 3)
+    assert section.EI1 == pytest.approx(1000.0 / 6)
+    assert section.EI2 == pytest.approx(2000.0 / 3)
+    assert section.GJ == pytest.approx(400 * 0.4577604166666667)
+
+
+def test_rectangle_torsion_is_symmetric_and_matches_square() -> None:
+    def torsion(width: float, height: float) -> float:
+        data = {
+            "name": "b",
+            "elements": 1,
+            "end": [1, 0, 0],
+            "E": 1.0,
+            "G": 1.0,
+            "section": {"shape": "rectangle", "width": width, "height": height},
+        }
+        return parse_scene({"beam": [data]}).beams[0].section.GJ
+
+    assert torsion(2, 1) == pytest.approx(torsion(1, 2))
+    assert torsion(1, 1) == pytest.approx(0.1408, rel=1e-3)  # exact 0.1406
+
+
+def test_circle_section(tmp_path: Path) -> None:
+    scene = load_scene(
+        write(tmp_path, material_beam('{shape = "circle", radius = 2}', E="100", G=None, nu="0.25"))
+    )
+    # G = 100 / 2.5 = 40, A = 4 pi, I = 4 pi, J = 8 pi, shear factor 9/10
+    section = scene.beams[0].section
+    assert section == pytest.approx(
+        Section(
+            EA=400 * math.pi,
+            GA1=144 * math.pi,
+            GA2=144 * math.pi,
+            GJ=320 * math.pi,
+            EI1=400 * math.pi,
+            EI2=400 * math.pi,
+        )
+    )
+
+
+def test_tube_section_and_shear_factor(tmp_path: Path) -> None:
+    section_text = '{shape = "tube", outer_radius = 2, inner_radius = 1}'
+    scene = load_scene(write(tmp_path, material_beam(section_text, E="10", G="4")))
+    # A = 3 pi, I = 15 pi / 4, J = 15 pi / 2, shear factor 1/2
+    section = scene.beams[0].section
+    assert section.EA == pytest.approx(30 * math.pi)
+    assert section.GA1 == section.GA2 == pytest.approx(6 * math.pi)
+    assert section.EI1 == section.EI2 == pytest.approx(37.5 * math.pi)
+    assert section.GJ == pytest.approx(30 * math.pi)
+    scene = load_scene(write(tmp_path, material_beam(section_text, shear_factor="0.25")))
+    assert scene.beams[0].section.GA1 == pytest.approx(0.25 * 400 * 3 * math.pi)
+
+
+def test_mesh_path_relative_to_scene_then_cwd(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "scenes" / "meshes").mkdir(parents=True)
+    (tmp_path / "scenes" / "meshes" / "helix.msh").write_text("")
+    (tmp_path / "other.msh").write_text("")
+    monkeypatch.chdir(tmp_path)
+    text = beam(drop=("end",), mesh='"meshes/helix.msh"')
+    text += beam(drop=("end",), name='"b"', mesh='"other.msh"')
+    scene = load_scene(write(tmp_path / "scenes", text))
+    assert scene.beams[0].mesh == (tmp_path / "scenes" / "meshes" / "helix.msh").resolve()
+    assert scene.beams[1].mesh == (tmp_path / "other.msh").resolve()
+    assert scene.beams[0].end is None and scene.beams[0].arc is None
+
+
+def test_missing_mesh_names_beam(tmp_path: Path) -> None:
+    path = write(tmp_path, beam(drop=("end",), mesh='"nowhere.msh"'))
+    with pytest.raises(SceneError, match=r"\[\[beam\]\] 'arm': mesh file 'nowhere.msh' not found"):
+        load_scene(path)
+
+
+def test_malformed_toml(tmp_path: Path) -> None:
+    path = write(tmp_path, "[[beam]]\nname = \n")
+    with pytest.raises(SceneError, match=r"scene\.toml: invalid TOML: .*line 2, column"):
+        load_scene(path)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(SceneError, match=r"absent\.toml: cannot read"):
+        load_scene(tmp_path / "absent.toml")
+
+
+def test_parse_scene_source_and_type() -> None:
+    with pytest.raises(SceneError, match=r"^my scene: a scene needs at least one \[\[beam\]\]"):
+        parse_scene({}, source="my scene")
+
+
+ARC = "direction = [1, 0, 0], axis = [0, 0, 1]"
+P = r"scene\.toml: "
+B = P + r"\[\[beam\]\] 'arm': "
+RECT = '{shape = "rectangle", width = 2, height = 1}'
+
+ERRORS = [
+    # top level
+    pytest.param("[joint]\n" + beam(), P + r"unknown table 'joint'", id="unknown-table"),
+    pytest.param("", P + r"a scene needs at least one \[\[beam\]\]", id="no-beam"),
+    pytest.param(
+        "[beam]\nname = 'arm'\n", P + r"'beam' must be an array of tables", id="beam-table"
+    ),
+    pytest.param(
+        "solver = 3\n" + beam(), P + r"'solver' must be a table, got integer", id="solver"
+    ),
+    # [solver]
+    pytest.param(
+        "[solver]\ndegree = 4\n" + beam(),
+        P + r"\[solver\]: 'degree' must be between 1 and 3",
+        id="degree",
+    ),
+    pytest.param(
+        "[solver]\nsteps = 0\n" + beam(), P + r"\[solver\]: 'steps' must be >= 1", id="steps"
+    ),
+    pytest.param("[solver]\nmax_cuts = -1\n" + beam(), r"'max_cuts' must be >= 0", id="max_cuts"),
+    pytest.param(
+        "[solver]\nmax_iterations = 2.0\n" + beam(),
+        r"'max_iterations' must be an integer, got float",
+        id="int-type",
+    ),
+    pytest.param("[solver]\nrtol = 0\n" + beam(), r"\[solver\]: 'rtol' must be > 0", id="rtol"),
+    pytest.param(
+        "[solver]\nstol = true\n" + beam(),
+        r"'stol' must be a number, got boolean",
+        id="bool-number",
+    ),
+    pytest.param(
+        "[solver]\nsteps = 2\ntheta = 1\n" + beam(),
+        r"\[solver\]: unknown key 'theta' \(allowed: degree, max_cuts",
+        id="solver-key",
+    ),
+    # [[beam]] keys and basic types
+    pytest.param(beam(EAA="1"), B + r"unknown key 'EAA' \(allowed: .*EA, .*\)", id="unknown-key"),
+    pytest.param(beam(drop=("elements",)), B + r"missing required key 'elements'", id="missing"),
+    pytest.param(
+        beam(drop=("name", "elements")),
+        P + r"\[\[beam\]\] #1: missing required keys "
+        r"'name', 'elements'",
+        id="missing-2",
+    ),
+    pytest.param(beam(name='""'), P + r"\[\[beam\]\] #1: 'name' must not be empty", id="empty"),
+    pytest.param(beam(name="3"), r"#1: 'name' must be a string, got integer", id="name-type"),
+    pytest.param(beam() + beam(), P + r"\[\[beam\]\] #2: duplicate beam name 'arm'", id="dup"),
+    pytest.param(beam(elements="0"), B + r"'elements' must be >= 1", id="elements"),
+    pytest.param(
+        beam(elements='"4"'), B + r"'elements' must be an integer, got string", id="elements-type"
+    ),
+    pytest.param(
+        beam(start="[0, 0]"),
+        B + r"'start' must be a list of 3 numbers, got 2 entries",
+        id="vector-length",
+    ),
+    pytest.param(
+        beam(start="0"), B + r"'start' must be a list of 3 numbers, got integer", id="vector-type"
+    ),
+    pytest.param(
+        beam(start="[0, '1', 0]"),
+        B + r"'start\[1\]' must be a number, got string",
+        id="vector-entry",
+    ),
+    pytest.param(
+        beam(force_per_length="[0, nan, 0]"),
+        B + r"'force_per_length\[1\]' must be finite",
+        id="nan",
+    ),
+    pytest.param(beam(EA="inf"), B + r"'EA' must be finite", id="inf"),
+    # geometry
+    pytest.param(
+        beam(drop=("end",)),
+        B + r"give exactly one of 'end', 'arc', 'mesh' \(got none\)",
+        id="no-geometry",
+    ),
+    pytest.param(
+        beam(mesh='"a.msh"'), B + r"give exactly one of .*\(got 'end', 'mesh'\)", id="two-geom"
+    ),
+    pytest.param(beam(end="[0, 0, 0]"), B + r"'end' equals 'start'", id="zero-length"),
+    pytest.param(beam(normal="[0, 0, 0]"), B + r"'normal' must be non-zero", id="normal-zero"),
+    pytest.param(beam(normal="[-2, 0, 0]"), B + r"'normal' is parallel to the beam", id="normal"),
+    pytest.param(
+        beam(drop=("end",), arc="1"), B + r"'arc' must be a table, got integer", id="arc-type"
+    ),
+    pytest.param(
+        beam(drop=("end",), arc=f"{{radius = 0, angle = 1, {ARC}}}"),
+        B[:-2] + r" arc: 'radius' must be > 0",
+        id="radius",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc=f"{{radius = 1, angle = -10, {ARC}}}"),
+        r"arc: 'angle' must be > 0",
+        id="angle-negative",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc=f"{{radius = 1, angle = 3601, {ARC}}}"),
+        r"arc: 'angle' must be <= 3600",
+        id="angle-large",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc="{radius = 1, angle = 9, direction = [1, 0, 0]}"),
+        r"arc: missing required key 'axis'",
+        id="arc-missing",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc=f"{{radius = 1, angle = 9, turns = 1, {ARC}}}"),
+        r"arc: unknown key 'turns' \(allowed: angle, axis, direction, radius\)",
+        id="arc-key",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc="{radius = 1, angle = 9, direction = [0, 0, 0], axis = [0, 0, 1]}"),
+        r"arc: 'direction' must be non-zero",
+        id="direction-zero",
+    ),
+    pytest.param(
+        beam(drop=("end",), arc="{radius = 1, angle = 9, direction = [0, 0, 3], axis = [0, 0, 1]}"),
+        r"arc: 'direction' is parallel to 'axis'",
+        id="direction-parallel",
+    ),
+    pytest.param(
+        beam(
+            drop=("end",), arc="{radius = 1, angle = 9, direction = [1, 0, 1e-6], axis = [0, 0, 1]}"
+        ),
+        r"arc: 'direction' must be orthogonal to 'axis'",
+        id="direction-orthogonal",
+    ),
+    # direct stiffness
+    pytest.param(beam(GA1="1"), B + r"give 'GA' or 'GA1', not both", id="GA-GA1"),
+    pytest.param(beam(EI2="1"), B + r"give 'EI' or 'EI2', not both", id="EI-EI2"),
+    pytest.param(beam(drop=("GJ",)), B + r"missing stiffness 'GJ'", id="GJ-missing"),
+    pytest.param(beam(drop=("GA",), GA1="1"), B + r"missing stiffness 'GA2'", id="GA2-missing"),
+    pytest.param(
+        beam(drop=("EA", "GA", "GJ", "EI")), B + r"missing stiffness 'EA', 'GA1'", id="no-stiffness"
+    ),
+    pytest.param(beam(EA="-1"), B + r"'EA' must be > 0, got -1", id="EA-negative"),
+    pytest.param(beam(GJ="0"), B + r"'GJ' must be > 0", id="GJ-zero"),
+    pytest.param(
+        beam(E="1"),
+        B + r"mixes direct stiffnesses \(EA, GA, GJ, EI\) with material keys "
+        r"\(E\)",
+        id="mixed",
+    ),
+    # material stiffness
+    pytest.param(material_beam(RECT, E=None), B + r"missing required key 'E'", id="E-missing"),
+    pytest.param(material_beam(RECT, E="0"), B + r"'E' must be > 0", id="E-zero"),
+    pytest.param(material_beam(RECT, G=None), B + r"give exactly one of 'G' and 'nu'", id="no-G"),
+    pytest.param(material_beam(RECT, nu="0.3"), B + r"give exactly one of 'G' and 'nu'", id="G-nu"),
+    pytest.param(
+        material_beam(RECT, G=None, nu="0.5"), B + r"'nu' must be in \(-1, 0.5\)", id="nu-high"
+    ),
+    pytest.param(
+        material_beam(RECT, G=None, nu="-1"), B + r"'nu' must be in \(-1, 0.5\)", id="nu-low"
+    ),
+    pytest.param(
+        material_beam(RECT, shear_factor="0"), B + r"'shear_factor' must be > 0", id="shear-factor"
+    ),
+    pytest.param(material_beam(None), B + r"missing required key 'section'", id="section-missing"),
+    pytest.param(
+        material_beam('"rectangle"'),
+        B + r"'section' must be a table, got string",
+        id="section-type",
+    ),
+    pytest.param(
+        material_beam('{shape = "hexagon"}'),
+        B[:-2] + r" section: 'shape' must be one of "
+        r"'rectangle', 'circle', 'tube', got 'hexagon'",
+        id="shape",
+    ),
+    pytest.param(
+        material_beam("{radius = 1}"), r"section: missing required key 'shape'", id="shape-missing"
+    ),
+    pytest.param(
+        material_beam('{shape = "circle", radius = 1, width = 2}'),
+        r"section: unknown key 'width' \(allowed: radius, shape\)",
+        id="section-key",
+    ),
+    pytest.param(
+        material_beam('{shape = "rectangle", width = 2}'),
+        r"section: missing required key 'height'",
+        id="height-missing",
+    ),
+    pytest.param(
+        material_beam('{shape = "rectangle", width = 2, height = -1}'),
+        r"section: 'height' must be > 0",
+        id="height",
+    ),
+    pytest.param(
+        material_beam('{shape = "tube", outer_radius = 1, inner_radius = -0.1}'),
+        r"section: 'inner_radius' must be >= 0",
+        id="inner-negative",
+    ),
+    pytest.param(
+        material_beam('{shape = "tube", outer_radius = 1, inner_radius = 1}'),
+        r"section: 'inner_radius' must be < 'outer_radius'",
+        id="inner-large",
+    ),
+    # [[support]]
+    pytest.param(
+        beam() + '[[support]]\nbeam = "leg"\nat = "start"\nkind = "clamp"\n',
+        P + r"\[\[support\]\] #1: 'beam' 'leg' is not defined \(beams: 'arm'\)",
+        id="support-beam",
+    ),
+    pytest.param(
+        beam() + SUPPORT.replace("start", "middle"),
+        r"#1: 'at' must be one of 'start', 'end', got 'middle'",
+        id="support-at",
+    ),
+    pytest.param(
+        beam() + SUPPORT.replace("clamp", "hinge"),
+        r"#1: 'kind' must be one of 'clamp', 'pivot'",
+        id="kind",
+    ),
+    pytest.param(
+        beam() + '[[support]]\nbeam = "arm"\nkind = "clamp"\n',
+        r"\[\[support\]\] #1: missing required key 'at'",
+        id="support-missing",
+    ),
+    pytest.param(
+        beam() + SUPPORT + "gap = 1\n",
+        r"\[\[support\]\] #1: unknown key 'gap' \(allowed: at, axis, beam, kind, stiffness\)",
+        id="support-key",
+    ),
+    pytest.param(
+        beam() + SUPPORT + "axis = [0, 0, 1]\n",
+        r"'axis' is not allowed for a clamp",
+        id="clamp-axis",
+    ),
+    pytest.param(
+        beam() + SUPPORT + "stiffness = 1\n",
+        r"'stiffness' is not allowed for a clamp",
+        id="clamp-stiffness",
+    ),
+    pytest.param(
+        beam() + PIVOT.replace("axis = [0, 0, 2]\n", ""),
+        r"#1: missing required key 'axis'",
+        id="pivot-axis",
+    ),
+    pytest.param(
+        beam() + PIVOT.replace("[0, 0, 2]", "[0, 0, 0]"),
+        r"#1: 'axis' must be non-zero",
+        id="pivot-axis-zero",
+    ),
+    pytest.param(
+        beam() + PIVOT + "stiffness = -1\n", r"#1: 'stiffness' must be >= 0", id="pivot-stiffness"
+    ),
+    pytest.param(
+        beam() + SUPPORT + PIVOT.replace("end", "start"),
+        P + r"\[\[support\]\] #2: beam 'arm' already has a support at its start",
+        id="support-twice",
+    ),
+    pytest.param(
+        "support = 1\n" + beam(), P + r"'support' must be an array of tables", id="support-type"
+    ),
+    # [[load]]
+    pytest.param(
+        beam() + '[[load]]\nbeam = "leg"\nat = "end"\n',
+        P + r"\[\[load\]\] #1: 'beam' 'leg' is not defined",
+        id="load-beam",
+    ),
+    pytest.param(
+        beam() + '[[load]]\nbeam = "arm"\n',
+        r"\[\[load\]\] #1: missing required key 'at'",
+        id="load-missing",
+    ),
+    pytest.param(
+        beam() + LOAD + "torque = [0, 0, 1]\n",
+        r"\[\[load\]\] #1: unknown key 'torque' \(allowed: at, beam, force, moment, "
+        r"moment_type\)",
+        id="load-key",
+    ),
+    pytest.param(
+        beam() + LOAD + "force = [1, 2, 3, 4]\n",
+        r"#1: 'force' must be a list of 3 numbers, got 4 entries",
+        id="load-force",
+    ),
+    pytest.param(
+        beam() + LOAD + "moment = [0, 0, inf]\n",
+        r"#1: 'moment\[2\]' must be finite",
+        id="load-moment",
+    ),
+    pytest.param(
+        beam() + LOAD + "moment_type = 'spatial'\n",
+        r"'moment_type' must be one of 'dead', 'follower', got 'spatial'",
+        id="moment-type",
+    ),
+    pytest.param(
+        beam() + LOAD.replace('"end"', "1"),
+        r"'at' must be a string, got integer",
+        id="load-at-type",
+    ),
+]
+
+
+@pytest.mark.parametrize(("text", "match"), ERRORS)
+def test_errors(tmp_path: Path, text: str, match: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(SceneError, match=match) as info:
+        load_scene(path)
+    assert str(info.value).startswith(f"{path}: ")
+
+
+def test_parse_scene_rejects_python_values() -> None:
+    data = {"name": "b", "elements": 2, "end": (1, 0, 0), "EA": 1, "GA": 1, "GJ": 1, "EI": 1}
+    assert parse_scene({"beam": [data]}).beams[0].end == (1.0, 0.0, 0.0)
+    with pytest.raises(SceneError, match=r"'EA' must be finite"):
+        parse_scene({"beam": [data | {"EA": 10**400}]})
+    with pytest.raises(SceneError, match=r"'EA' must be finite"):
+        parse_scene({"beam": [data | {"EA": float("nan")}]})
+    with pytest.raises(SceneError, match=r"'elements' must be an integer, got boolean"):
+        parse_scene({"beam": [data | {"elements": True}]})
