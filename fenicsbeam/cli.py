@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,21 +22,15 @@ def _solve(args: argparse.Namespace) -> int:
 
     from mpi4py import MPI
 
-    from fenicsbeam.problem import BeamProblem
     from fenicsbeam.results import summary
-    from fenicsbeam.solver import Solver
+    from fenicsbeam.solver import solve
 
     comm = MPI.COMM_WORLD
-    t0 = time.perf_counter()
     try:
-        problem = BeamProblem(scene, comm)
+        problem, report = solve(scene, comm)
     except SceneError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    solver = Solver(problem)
-    setup = time.perf_counter() - t0 - solver.timings["compile"]
-    report = solver.solve()
-    report.timings["setup"] = setup
     result = summary(problem, report)
     if comm.rank == 0:
         text = json.dumps(result, indent=2)

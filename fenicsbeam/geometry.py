@@ -120,7 +120,7 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
 
     # Input vertex index of each local vertex, through the P1 geometry dofmap.
     c2v = msh.topology.connectivity(tdim, 0).array.reshape(-1, 2)
-    geometry_dofs = msh.geometry.dofmap.reshape(-1, 2)
+    geometry_dofs = msh.geometry.dofmaps[0].reshape(-1, 2)
     num_vertices = msh.topology.index_map(0).size_local + msh.topology.index_map(0).num_ghosts
     input_vertex = np.empty(num_vertices, dtype=np.int64)
     input_vertex[c2v.ravel()] = msh.geometry.input_global_indices[geometry_dofs.ravel()]

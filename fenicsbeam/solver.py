@@ -14,14 +14,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
 import dolfinx.fem.petsc
 
 from fenicsbeam.problem import BeamProblem
+from fenicsbeam.scene import Scene
 
-__all__ = ["LoadStep", "SolveReport", "Solver", "jit_options"]
+__all__ = ["LoadStep", "SolveReport", "Solver", "jit_options", "solve"]
 
 _counter = itertools.count()
 
@@ -176,3 +178,21 @@ class Solver:
         report.converged = report.load_factor == 1.0
         report.timings["solve"] = time.perf_counter() - t0
         return report
+
+
+def solve(
+    scene: Scene,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    *,
+    extend: Callable[[BeamProblem], None] | None = None,
+) -> tuple[BeamProblem, SolveReport]:
+    """Discretise and solve ``scene``; ``extend`` may add energies to the problem first."""
+    t0 = time.perf_counter()
+    problem = BeamProblem(scene, comm)
+    if extend is not None:
+        extend(problem)
+    solver = Solver(problem)
+    setup = time.perf_counter() - t0 - solver.timings["compile"]
+    report = solver.solve()
+    report.timings["setup"] = setup
+    return problem, report
