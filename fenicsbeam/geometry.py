@@ -143,12 +143,16 @@ class ReferenceFields:
         jac: ds/dx on each chord, DG0 scalar.
         r0: reference centreline position, Lagrange of the solution degree, shape (3,).
         q0: reference frame quaternion, R(q0) = [D1, D2, D3], same space, shape (4,).
+        s: arc length of each node of the space of ``r0`` (local, owned then ghost).
+        node_beam: beam index of each of those nodes.
     """
 
     tau: dolfinx.fem.Function
     jac: dolfinx.fem.Function
     r0: dolfinx.fem.Function
     q0: dolfinx.fem.Function
+    s: npt.NDArray[np.float64]
+    node_beam: npt.NDArray[np.int32]
 
     @classmethod
     def create(cls, beam_mesh: BeamMesh, degree: int) -> ReferenceFields:
@@ -189,7 +193,7 @@ class ReferenceFields:
             k = np.clip(np.searchsorted(s_vertex, s[nodes], side="right") - 1, 0, len(s_vertex) - 1)
             q *= np.where(np.einsum("ij,ij->i", q, q_vertex[k]) < 0.0, -1.0, 1.0)[:, None]
             q0_values[nodes] = q
-        return cls(tau, jac, r0, q0)
+        return cls(tau, jac, r0, q0, s, beam)
 
 
 def cellwise(f: dolfinx.fem.Function, values: npt.NDArray[np.float64]) -> None:

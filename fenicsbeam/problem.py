@@ -48,6 +48,13 @@ def _orthonormal_basis(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]
     return np.column_stack([b1, np.cross(a, b1), a])
 
 
+def _vertex_dofs(V: dolfinx.fem.FunctionSpace, vertex: int) -> npt.NDArray[np.int32]:
+    """Dofs of ``V`` at a local vertex (not collective: local look-up only)."""
+    return dolfinx.fem.locate_dofs_topological(
+        V, 0, np.array([vertex], dtype=np.int32), remote=False
+    )
+
+
 def _check_supports(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
     """Pivot axis per beam; raises on scenes the discretisation cannot represent."""
     index = {b.name: i for i, b in enumerate(scene.beams)}
@@ -150,7 +157,7 @@ class BeamProblem:
         def at_vertex(f: dolfinx.fem.Function, beam: str, at: str, value: npt.ArrayLike) -> None:
             v = bm.end_vertices.get((self._index[beam], at))
             if v is not None:
-                dof = dolfinx.fem.locate_dofs_topological(f.function_space, 0, [v])
+                dof = _vertex_dofs(f.function_space, v)
                 bs = f.function_space.dofmap.bs
                 f.x.array.reshape(-1, bs)[dof] += np.asarray(value)
 
@@ -267,13 +274,10 @@ class BeamProblem:
         v = bm.owned_vertex(self._index[beam], at)
         data = np.zeros(3 + 9 + 1)
         if v is not None:
-            verts = np.array([v], dtype=np.int32)
-            u = [self.w.x.array[dolfinx.fem.locate_dofs_topological(self.W.sub(0).sub(i), 0, verts)[0]]
-                 for i in range(3)]
-            ql = [self.w.x.array[dolfinx.fem.locate_dofs_topological(self.W.sub(1).sub(i), 0, verts)[0]]
-                  for i in range(4)]
+            u = [self.w.x.array[_vertex_dofs(self.W.sub(0).sub(i), v)[0]] for i in range(3)]
+            ql = [self.w.x.array[_vertex_dofs(self.W.sub(1).sub(i), v)[0]] for i in range(4)]
             ref = self.reference
-            d = dolfinx.fem.locate_dofs_topological(ref.r0.function_space, 0, verts)[0]
+            d = _vertex_dofs(ref.r0.function_space, v)[0]
             r0 = ref.r0.x.array.reshape(-1, 3)[d]
             q0 = ref.q0.x.array.reshape(-1, 4)[d]
             cell = bm.mesh.topology.connectivity(0, 1).links(v)[0]

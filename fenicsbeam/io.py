@@ -1,0 +1,71 @@
+"""Outputs people look at: deformed centrelines and pictures of them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import dolfinx.fem
+import numpy as np
+import numpy.typing as npt
+
+from fenicsbeam.problem import BeamProblem
+
+__all__ = ["centrelines", "plot_chain"]
+
+
+def centrelines(
+    problem: BeamProblem,
+) -> dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]:
+    """Reference and current nodal positions of every beam, ordered by arc length.
+
+    Collective; the arrays, shape (num_nodes, 3) each, are complete on rank 0 (empty on the
+    other ranks).
+    """
+    ref = problem.reference
+    V = ref.r0.function_space
+    u = dolfinx.fem.Function(V)
+    u.interpolate(problem.w.sub(0).collapse())
+    owned = V.dofmap.index_map.size_local
+    r0 = ref.r0.x.array.reshape(-1, 3)[:owned]
+    r = r0 + u.x.array.reshape(-1, 3)[:owned]
+    local = (ref.node_beam[:owned], ref.s[:owned], r0, r)
+    gathered = problem.beam_mesh.comm.gather(local, root=0)
+    out: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
+    if gathered is None:
+        return out
+    beam, s, x0, x = (np.concatenate([g[i] for g in gathered]) for i in range(4))
+    for b, spec in enumerate(problem.scene.beams):
+        mine = np.flatnonzero(beam == b)
+        mine = mine[np.argsort(s[mine])]
+        out[spec.name] = (x0[mine], x[mine])
+    return out
+
+
+def plot_chain(problem: BeamProblem, path: str | Path, *, title: str = "") -> None:
+    """PNG of the deformed beams in 3D, the reference in grey (collective; rank 0 writes)."""
+    lines = centrelines(problem)
+    if problem.beam_mesh.comm.rank != 0:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    for name, (x0, x) in lines.items():
+        ax.plot(*x0.T, color="0.7", lw=1.5)
+        ax.plot(*x.T, lw=2.5, label=name)
+        ax.scatter(*x[-1], s=12)
+    points = np.vstack([np.vstack(v) for v in lines.values()])
+    centre = 0.5 * (points.max(axis=0) + points.min(axis=0))
+    half = 0.5 * max(float(np.ptp(points, axis=0).max()), 1e-12)
+    ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half),
+           zlim=(centre[2] - half, centre[2] + half), xlabel="x", ylabel="y", zlabel="z")
+    ax.set_box_aspect((1, 1, 1))
+    ax.legend(loc="upper left")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
