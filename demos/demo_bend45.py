@@ -21,12 +21,11 @@
 # +
 from pathlib import Path
 
-import fenicsbeam  # first: orders MPI ahead of the compiled bindings
-
 from mpi4py import MPI
 
 import numpy as np
 
+import fenicsbeam  # first: orders MPI ahead of the compiled bindings
 from fenicsbeam.io import plot_chain
 from fenicsbeam.solver import solve
 
@@ -41,8 +40,10 @@ tip, frame = problem.end_state("bend", "end")
 
 # +
 if MPI.COMM_WORLD.rank == 0:
-    print(f"converged: {report.converged} in {len(report.steps)} load steps, "
-          f"{report.newton_iterations} Newton iterations")
+    print(
+        f"converged: {report.converged} in {len(report.steps)} load steps, "
+        f"{report.newton_iterations} Newton iterations"
+    )
     print("tip position:", np.array2string(tip, precision=6))
     print("timings (s):", {k: round(v, 3) for k, v in report.timings.items()})
 out = Path("output") / "bend45.png"  # nothing else is written

@@ -21,6 +21,7 @@ import basix.ufl
 import dolfinx
 import numpy as np
 import numpy.typing as npt
+import ufl
 
 from fenicsbeam.centreline import Centreline, centreline, frame_to_quaternion
 from fenicsbeam.scene import Scene
@@ -91,14 +92,19 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
     cell_offsets = np.concatenate([[0], np.cumsum(counts)])
     vertex_offsets = cell_offsets + np.arange(len(counts) + 1)
 
-    s_nodes = [np.linspace(0.0, c.length, n + 1) for c, n in zip(curves, counts)]
-    x_nodes = np.vstack([c.position(s) for c, s in zip(curves, s_nodes)])
+    s_nodes = [np.linspace(0.0, c.length, n + 1) for c, n in zip(curves, counts, strict=True)]
+    x_nodes = np.vstack([c.position(s) for c, s in zip(curves, s_nodes, strict=True)])
     cells = np.vstack(
-        [np.column_stack([np.arange(n), np.arange(1, n + 1)]) + vo for n, vo in zip(counts, vertex_offsets)]
+        [
+            np.column_stack([np.arange(n), np.arange(1, n + 1)]) + vo
+            for n, vo in zip(counts, vertex_offsets, strict=False)
+        ]
     )
 
-    element = basix.ufl.element("Lagrange", "interval", 1, shape=(3,))
-    partitioner = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet, 2)
+    element = ufl.Mesh(basix.ufl.element("Lagrange", "interval", 1, shape=(3,)))
+    partitioner = dolfinx.mesh.create_cell_partitioner(  # type: ignore[call-arg]
+        dolfinx.mesh.GhostMode.shared_facet, 2
+    )
     if comm.rank == 0:
         msh = dolfinx.mesh.create_mesh(comm, cells, element, x_nodes, partitioner)
     else:
@@ -126,7 +132,7 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
     input_vertex[c2v.ravel()] = msh.geometry.input_global_indices[geometry_dofs.ravel()]
     lookup = {int(iv): v for v, iv in enumerate(input_vertex)}
     end_vertices: dict[tuple[int, str], int] = {}
-    for b, (vo, n) in enumerate(zip(vertex_offsets, counts)):
+    for b, (vo, n) in enumerate(zip(vertex_offsets, counts, strict=False)):
         for at, iv in (("start", vo), ("end", vo + n)):
             if int(iv) in lookup:
                 end_vertices[(b, at)] = lookup[int(iv)]

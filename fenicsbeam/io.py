@@ -60,8 +60,14 @@ def plot_chain(problem: BeamProblem, path: str | Path, *, title: str = "") -> No
     points = np.vstack([np.vstack(v) for v in lines.values()])
     centre = 0.5 * (points.max(axis=0) + points.min(axis=0))
     half = 0.5 * max(float(np.ptp(points, axis=0).max()), 1e-12)
-    ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half),
-           zlim=(centre[2] - half, centre[2] + half), xlabel="x", ylabel="y", zlabel="z")
+    ax.set(
+        xlim=(centre[0] - half, centre[0] + half),
+        ylim=(centre[1] - half, centre[1] + half),
+        zlim=(centre[2] - half, centre[2] + half),
+        xlabel="x",
+        ylabel="y",
+        zlabel="z",
+    )
     ax.set_box_aspect((1, 1, 1))
     ax.legend(loc="upper left")
     if title:

@@ -68,7 +68,9 @@ def rotation_matrix(q: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
 
 
 def material_curvature(q: ufl.core.expr.Expr, dq: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
-    r"""Axial vector of :math:`R^T R'` (MODEL.md eq. 3, :math:`u_j`), given :math:`q` and :math:`q'`.
+    r"""Curvature: the axial vector of :math:`R^T R'` (MODEL.md eq. 3, :math:`u_j`).
+
+    Given :math:`q` and :math:`q'`,
 
     .. math:: K = \frac{2\,\mathrm{vec}(\bar q\, q')}{|q|^2}
               = \frac{2 (q_0 \mathbf{q}_v' - q_0' \mathbf{q}_v - \mathbf{q}_v\times\mathbf{q}_v')}
@@ -82,7 +84,9 @@ def material_curvature(q: ufl.core.expr.Expr, dq: ufl.core.expr.Expr) -> ufl.cor
 
 
 def material_spin(q: ufl.core.expr.Expr, dq: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
-    r"""Material (body-frame) virtual rotation :math:`\delta\Theta`, :math:`R^T\delta R = [\delta\Theta]_\times`.
+    r"""Material (body-frame) virtual rotation :math:`\delta\Theta`.
+
+    :math:`R^T\delta R = [\delta\Theta]_\times`.
 
     The virtual work of a follower moment :math:`R M` is :math:`M\cdot\delta\Theta`.
     """
@@ -90,7 +94,9 @@ def material_spin(q: ufl.core.expr.Expr, dq: ufl.core.expr.Expr) -> ufl.core.exp
 
 
 def spatial_spin(q: ufl.core.expr.Expr, dq: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
-    r"""Spatial virtual rotation :math:`\delta\theta`, :math:`\delta R\, R^T = [\delta\theta]_\times`.
+    r"""Spatial virtual rotation :math:`\delta\theta`.
+
+    :math:`\delta R\, R^T = [\delta\theta]_\times`, and
 
     .. math:: \delta\theta = \frac{2 (q_0 \delta\mathbf{q}_v - \delta q_0 \mathbf{q}_v
               + \mathbf{q}_v\times\delta\mathbf{q}_v)}{|q|^2}

@@ -20,6 +20,7 @@ on the unknowns instead of a multiplier.
 from __future__ import annotations
 
 import itertools
+
 from mpi4py import MPI
 
 import basix.ufl
@@ -31,7 +32,13 @@ import ufl
 
 from fenicsbeam import kinematics as kin
 from fenicsbeam.centreline import quaternion_to_matrix
-from fenicsbeam.geometry import BeamMesh, ReferenceFields, cellwise, create_beam_mesh, lagrange_element
+from fenicsbeam.geometry import (
+    BeamMesh,
+    ReferenceFields,
+    cellwise,
+    create_beam_mesh,
+    lagrange_element,
+)
 from fenicsbeam.scene import Scene, SceneError
 
 __all__ = ["BeamProblem"]
@@ -112,7 +119,11 @@ class BeamProblem:
         self._index = {b.name: i for i, b in enumerate(scene.beams)}
 
         element = basix.ufl.mixed_element(
-            [lagrange_element(degree, (3,)), lagrange_element(degree, (4,)), lagrange_element(degree)]
+            [
+                lagrange_element(degree, (3,)),
+                lagrange_element(degree, (4,)),
+                lagrange_element(degree),
+            ]
         )
         self.W = dolfinx.fem.functionspace(msh, element)
         self.w = dolfinx.fem.Function(self.W, name="unknowns")
@@ -142,8 +153,12 @@ class BeamProblem:
         cellwise(self.C_N, np.array([b.section.force_stiffness() for b in beams])[bm.cell_beam])
         cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
         cellwise(self.f, np.array([b.force_per_length for b in beams])[bm.cell_beam])
-        bases = np.array([_orthonormal_basis(pivot_axes[i]) if i in pivot_axes else np.eye(3)
-                          for i in range(len(beams))])
+        bases = np.array(
+            [
+                _orthonormal_basis(pivot_axes[i]) if i in pivot_axes else np.eye(3)
+                for i in range(len(beams))
+            ]
+        )
         cellwise(self.B, bases[bm.cell_beam])
 
         P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
@@ -201,7 +216,9 @@ class BeamProblem:
         self.dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": 2 * degree - 1})
         # Gauss-Lobatto points = the Lagrange nodes: the gauge holds node by node.
         dx_nodes = ufl.Measure(
-            "dx", domain=msh, metadata={"quadrature_rule": "GLL", "quadrature_degree": 2 * degree - 1}
+            "dx",
+            domain=msh,
+            metadata={"quadrature_rule": "GLL", "quadrature_degree": 2 * degree - 1},
         )
         ds = ufl.Measure("ds", domain=msh)
         scene = self.scene
@@ -248,6 +265,10 @@ class BeamProblem:
             bcs.append(dolfinx.fem.dirichletbc(np.float64(value), dofs, V))
         return bcs
 
+    def set_load_factor(self, value: float) -> None:
+        """Scale every load by ``value`` (0: reference configuration, 1: full load)."""
+        self.load_factor.value = value  # type: ignore[assignment]
+
     # -- the public forms -------------------------------------------------------------------
     def add_energy(self, term: ufl.Form) -> None:
         """Add an energy term (a UFL functional of ``u``, ``q``, ``r``...) before solving."""
@@ -268,8 +289,13 @@ class BeamProblem:
         return ufl.derivative(F, self.w, ufl.TrialFunction(self.W))
 
     # -- reading results ---------------------------------------------------------------------
-    def end_state(self, beam: str, at: str) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Current position (3,) and frame (3, 3), columns d1, d2, d3, at a beam end (collective)."""
+    def end_state(
+        self, beam: str, at: str
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Current position (3,) and frame (3, 3), columns d1, d2, d3, at a beam end.
+
+        Collective: the rank owning the end vertex computes, all ranks receive.
+        """
         bm = self.beam_mesh
         v = bm.owned_vertex(self._index[beam], at)
         data = np.zeros(3 + 9 + 1)

@@ -27,9 +27,7 @@ __all__ = ["LoadStep", "SolveReport", "Solver", "jit_options", "solve"]
 
 _counter = itertools.count()
 
-_REASONS = {
-    v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)
-}
+_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 
 
 def cache_dir() -> Path:
@@ -63,6 +61,7 @@ class SolveReport:
         load_factor: the last converged load factor.
         steps: converged load increments, in order.
         message: why a solve stopped short (empty when converged).
+        failed_iterations: Newton iterations spent on attempts that were discarded.
         timings: seconds spent in ``compile``, ``setup`` and ``solve``.
     """
 
@@ -70,6 +69,7 @@ class SolveReport:
     load_factor: float
     steps: list[LoadStep] = field(default_factory=list)
     message: str = ""
+    failed_iterations: int = 0
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -124,17 +124,26 @@ class Solver:
 
     def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
         """One Newton solve at ``load_factor`` from the current state."""
-        self.problem.load_factor.value = load_factor
+        self.problem.set_load_factor(load_factor)
         try:
             self._nlp.solve()
         except PETSc.Error as e:  # a factorisation failure: treat as divergence
             return False, self.snes.getIterationNumber(), float("nan"), f"PETSc error {e}"
-        reason = self.snes.getConvergedReason()
+        reason = int(self.snes.getConvergedReason())  # type: ignore[call-overload]
         residual = self.snes.getFunctionNorm()
-        return reason > 0, self.snes.getIterationNumber(), residual, _REASONS.get(reason, str(reason))
+        return (
+            reason > 0,
+            self.snes.getIterationNumber(),
+            residual,
+            _REASONS.get(reason, str(reason)),
+        )
 
     def solve(self, on_step: Callable[[LoadStep], None] | None = None) -> SolveReport:
         """Apply the load in ``steps`` equal increments, halving an increment that fails.
+
+        Each step starts from the secant extrapolation of the last two converged states
+        (from the last state alone if that fails); the converged answer does not depend on
+        the predictor, only the iteration count does.
 
         Args:
             on_step: called after each converged step (e.g. to write output).
@@ -143,28 +152,38 @@ class Solver:
             The report; on failure the unknowns hold the last converged step.
         """
         opts = self.problem.scene.solver
-        w = self.problem.w
+        x = self.problem.w.x.array
         t0 = time.perf_counter()
         report = SolveReport(converged=False, load_factor=0.0, timings=dict(self.timings))
         increment = 1.0 / opts.steps
         cuts = 0
-        saved = w.x.array.copy()
+        current, previous = x.copy(), None
+        previous_factor = 0.0
         while report.load_factor < 1.0:
             target = min(1.0, report.load_factor + increment)
             if 1.0 - target < 1e-12:
                 target = 1.0
-            ok, its, residual, why = self._try(target)
+            ok = False
+            if previous is not None:
+                ratio = (target - report.load_factor) / (report.load_factor - previous_factor)
+                x[:] = current + ratio * (current - previous)
+                ok, its, residual, why = self._try(target)
+                report.failed_iterations += 0 if ok else its
+            if not ok:
+                x[:] = current
+                ok, its, residual, why = self._try(target)
             if ok:
                 step = LoadStep(target, its, residual)
                 report.steps.append(step)
-                report.load_factor = target
-                saved[:] = w.x.array
+                previous, current = current, x.copy()
+                previous_factor, report.load_factor = report.load_factor, target
                 cuts = 0
                 increment = min(2 * increment, 1.0 / opts.steps)
                 if on_step is not None:
                     on_step(step)
                 continue
-            w.x.array[:] = saved
+            report.failed_iterations += its
+            x[:] = current
             cuts += 1
             if cuts > opts.max_cuts:
                 report.message = (
@@ -174,7 +193,7 @@ class Solver:
                 )
                 break
             increment /= 2
-        self.problem.load_factor.value = report.load_factor
+        self.problem.set_load_factor(report.load_factor)
         report.converged = report.load_factor == 1.0
         report.timings["solve"] = time.perf_counter() - t0
         return report

@@ -1,9 +1,10 @@
 import gc
 
-import fenicsbeam  # noqa: F401  (imports dolfinx_solver first on the wheel stack)
+from mpi4py import MPI
 
 import pytest
-from mpi4py import MPI
+
+import fenicsbeam  # noqa: F401  (imports dolfinx_solver first on the wheel stack)
 
 
 @pytest.fixture(autouse=True)

@@ -55,8 +55,10 @@ def carlson_rd(x: float, y: float, z: float) -> float:
             break
     ea, eb = dx * dy, dz * dz
     ec, ed, ee = ea - eb, ea - 6 * eb, ea - 6 * eb + 2 * (ea - eb)
-    s = 1 + ed * (-3 / 14 + 9 / 88 * ed - 9 / 52 * dz * ee) + dz * (
-        ee / 6 + dz * (-9 / 22 * ec + 3 / 26 * dz * ea)
+    s = (
+        1
+        + ed * (-3 / 14 + 9 / 88 * ed - 9 / 52 * dz * ee)
+        + dz * (ee / 6 + dz * (-9 / 22 * ec + 3 / 26 * dz * ea))
     )
     return 3 * total + fac * s / (ave * math.sqrt(ave))
 

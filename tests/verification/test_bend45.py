@@ -6,10 +6,10 @@ Against Simo & Vu-Quoc (1986, 8 elements) and against this code's converged solu
 
 import numpy as np
 import pytest
-
 from cases import bend45
-from fenicsbeam.solver import solve
 from references import SIMO_VU_QUOC
+
+from fenicsbeam.solver import solve
 
 # Tip positions with 64 P3 elements (tests/verification/test_bend45.py reproduces them).
 CONVERGED = {

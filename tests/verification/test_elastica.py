@@ -7,10 +7,10 @@ unshearable, which shifts the tip by O(P/EA) ~ 1e-6.
 
 import numpy as np
 import pytest
-
 from cases import cantilever, isotropic
-from fenicsbeam.solver import solve
 from references import MATTIASSON, elastica_tip
+
+from fenicsbeam.solver import solve
 
 STIFF = isotropic(EI=1.0, EA=1e7)
 

@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 import ufl
-
 from cases import cantilever, isotropic
+
 from fenicsbeam.solver import solve
 
 
@@ -24,7 +24,9 @@ def test_axial_foundation_added_in_ufl():
         stiffness = 0.5 * k * problem.u[0] ** 2
         problem.add_energy(stiffness * problem.reference.jac * problem.dx)
 
-    scene = cantilever(elements=16, degree=3, section=isotropic(EA=EA), force=(F, 0.0, 0.0), steps=1)
+    scene = cantilever(
+        elements=16, degree=3, section=isotropic(EA=EA), force=(F, 0.0, 0.0), steps=1
+    )
     problem, report = solve(scene, extend=foundation)
     assert report.converged
     tip, _ = problem.end_state("beam", "end")
@@ -34,3 +36,24 @@ def test_axial_foundation_added_in_ufl():
     assert np.allclose(tip[1:], 0.0, atol=1e-14)
     # without the foundation the bar would stretch by F L / EA = 0.1
     assert abs(exact - 0.1) > 0.05
+
+
+@pytest.mark.mpi
+def test_strain_energy_and_internal_moment_are_reachable():
+    """Roll-up under M = pi EI / L: w = M^2 / (2 EI) uniformly, m = (0, 0, M) everywhere."""
+    from mpi4py import MPI
+
+    import dolfinx.fem
+
+    M = math.pi
+    scene = cantilever(elements=16, degree=3, section=isotropic(), moment=(0.0, 0.0, M), steps=2)
+    problem, report = solve(scene)
+    assert report.converged
+    jac, dx = problem.reference.jac, problem.dx
+    energy = dolfinx.fem.form(problem.strain_energy_density * jac * dx)
+    total = MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(energy), op=MPI.SUM)
+    assert abs(total - M**2 / 2) < 1e-9  # discretisation error O(h^6)
+    moment_error = dolfinx.fem.form(
+        ufl.dot(problem.m - ufl.as_vector([0, 0, M]), problem.m - ufl.as_vector([0, 0, M])) * dx
+    )
+    assert MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(moment_error), op=MPI.SUM) < 1e-12

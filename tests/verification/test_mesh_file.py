@@ -4,8 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cases import BEND_SECTION
+
 from fenicsbeam.scene import Arc, Beam, Load, Scene, SolverOptions, Support
 from fenicsbeam.solver import solve
 

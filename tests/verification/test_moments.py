@@ -8,11 +8,11 @@ tell apart.
 
 import numpy as np
 import pytest
-
 from cases import cantilever
+from references import rod_under_end_moment
+
 from fenicsbeam.scene import Section
 from fenicsbeam.solver import solve
-from references import rod_under_end_moment
 
 STIFFNESS = np.array([1.0, 2.0, 0.5])  # EI1 (about d1 = y), EI2 (about d2 = z), GJ
 SECTION = Section(EA=1e8, GA1=1e8, GA2=1e8, EI1=1.0, EI2=2.0, GJ=0.5)

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-
 from cases import cantilever, isotropic
+
 from fenicsbeam.solver import solve
 
 
@@ -17,7 +17,10 @@ from fenicsbeam.solver import solve
 @pytest.mark.parametrize("turns", [1, 2])
 def test_planar_rollup_closes(turns):
     scene = cantilever(
-        elements=16 * turns, degree=3, section=isotropic(), moment=(0.0, 0.0, 2 * math.pi * turns),
+        elements=16 * turns,
+        degree=3,
+        section=isotropic(),
+        moment=(0.0, 0.0, 2 * math.pi * turns),
         steps=4 * turns,
     )
     problem, report = solve(scene)
@@ -47,8 +50,12 @@ def test_helical_rollup_converges_under_refinement():
     tips = []
     for n in (16, 32, 64):
         scene = cantilever(
-            elements=n, degree=2, section=isotropic(), moment=(0.0, 0.0, 4 * math.pi),
-            force=(0.0, 0.0, 2.0), steps=20,
+            elements=n,
+            degree=2,
+            section=isotropic(),
+            moment=(0.0, 0.0, 4 * math.pi),
+            force=(0.0, 0.0, 2.0),
+            steps=20,
         )
         problem, report = solve(scene)
         assert report.converged, report.message
