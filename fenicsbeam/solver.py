@@ -7,6 +7,7 @@ A failed solve keeps the last converged load step in the unknowns and says why.
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import time
 from collections.abc import Callable
@@ -120,7 +121,46 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
+        self.force_scale = self._force_scale()
+        self.snes.setConvergenceTest(self._converged)  # type: ignore[arg-type]
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _force_scale(self) -> float:
+        """Norm of the residual in the reference configuration under the full load.
+
+        The residual tolerance is relative to it: the same absolute accuracy at every load
+        step (so the answer does not depend on the steps) and no dependence on how good
+        the predictor was.
+        """
+        problem = self.problem
+        problem.set_load_factor(1.0)
+        x, b = self._nlp.x, self._nlp.b
+        dolfinx.fem.petsc.assign(problem.w, x)
+        self.snes.computeFunction(x, b)
+        problem.set_load_factor(0.0)
+        scale = float(b.norm())  # type: ignore[arg-type]
+        return scale if scale > 0 else 1.0
+
+    def _converged(
+        self, snes: PETSc.SNES, it: int, norms: tuple[float, float, float]
+    ) -> int:
+        """Residual below ``rtol`` of the load's, or a Newton step below ``stol`` of x.
+
+        The residual has a round-off floor that grows with EA/h; below it the Newton step
+        still shrinks to round-off, which the step test detects.
+        """
+        xnorm, step, fnorm = norms
+        opts = self.problem.scene.solver
+        reason: Any = PETSc.SNES.ConvergedReason
+        if not math.isfinite(fnorm):
+            return reason.DIVERGED_FNORM_NAN
+        if fnorm <= opts.rtol * self.force_scale:
+            return reason.CONVERGED_FNORM_ABS
+        if it > 0 and step <= opts.stol * xnorm:
+            return reason.CONVERGED_SNORM_RELATIVE
+        if it >= opts.max_iterations:
+            return reason.DIVERGED_MAX_IT
+        return reason.CONVERGED_ITERATING
 
     def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
         """One Newton solve at ``load_factor`` from the current state."""
