@@ -21,15 +21,18 @@ def centrelines(
     Collective; the arrays, shape (num_nodes, 3) each, are complete on rank 0 (empty on the
     other ranks).
     """
-    ref = problem.reference
-    V = ref.r0.function_space
-    u = dolfinx.fem.Function(V)
-    u.interpolate(problem.w.sub(0).collapse())
-    owned = V.dofmap.index_map.size_local
-    r0 = ref.r0.x.array.reshape(-1, 3)[:owned]
-    r = r0 + u.x.array.reshape(-1, 3)[:owned]
-    local = (ref.node_beam[:owned], ref.s[:owned], r0, r)
-    gathered = problem.beam_mesh.comm.gather(local, root=0)
+    local = []
+    for g in problem.groups:
+        ref = g.reference
+        V = ref.r0.function_space
+        u = dolfinx.fem.Function(V)
+        u.interpolate(g.w.sub(0).collapse())
+        owned = V.dofmap.index_map.size_local
+        r0 = ref.r0.x.array.reshape(-1, 3)[:owned]
+        r = r0 + u.x.array.reshape(-1, 3)[:owned]
+        local.append((ref.node_beam[:owned], ref.s[:owned], r0, r))
+    local_all = tuple(np.concatenate([item[i] for item in local]) for i in range(4))
+    gathered = problem.beam_mesh.comm.gather(local_all, root=0)
     out: dict[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
     if gathered is None:
         return out

@@ -1,9 +1,9 @@
 r"""A scene turned into function spaces, data fields and the UFL forms of problem [P].
 
-Unknowns on every node: the displacement :math:`u = r - r_0` (3), the quaternion :math:`q` of
-the rotation from the reference frame (4) and a multiplier :math:`\mu` (1) that holds
-:math:`|q| = 1` at the nodes. The frame is :math:`\Lambda = R(q)\,\Lambda_0 = R(q q_0)` and the
-strains (MODEL.md eqs. 3-4, in the material frame) are
+Unknowns on every node of a beam: the displacement :math:`u = r - r_0` (3), the quaternion
+:math:`q` of the rotation from the reference frame (4) and a multiplier :math:`\mu` (1) that
+holds :math:`|q| = 1` at the nodes. The frame is :math:`\Lambda = R(q)\,\Lambda_0 = R(q q_0)`
+and the strains (MODEL.md eqs. 3-4, in the material frame) are
 
 .. math:: \Gamma = \Lambda^T r' - \Lambda_0^T r_0', \qquad
           K = \mathrm{axial}(\Lambda^T\Lambda') - \mathrm{axial}(\Lambda_0^T\Lambda_0'),
@@ -12,6 +12,16 @@ so the discrete reference configuration is exactly stress free. The strain energ
 :math:`w = \tfrac12 \Gamma\cdot C_N\Gamma + \tfrac12 K\cdot C_M K`, and the internal force and
 moment (eq. 6) are :math:`n = \Lambda C_N \Gamma`, :math:`m = \Lambda C_M K`.
 
+Beams live in groups (submeshes, see :mod:`fenicsbeam.geometry`), each with its own mixed
+space; joints add six multipliers each (a DG0 field on the point submesh of the joint
+vertices, one per *slot* of joints at a vertex), and their constraints and springs are
+two-sided point integrals on the parent mesh: the Lagrangian of [P] is
+
+.. math:: \mathcal L = \sum_i \int w_i\,ds - W_{dead} + \sum_{joints} (\lambda\cdot g + Q)
+          + \sum_{nodes} \mu (|q|^2 - 1),
+
+and the residual is its variation minus the virtual work of the moments.
+
 The quaternion's vector part is written in a per-beam orthonormal basis ``B`` (identity, or
 with its third column along a pivot axis), so that a pivot (eq. 9) is two Dirichlet conditions
 on the unknowns instead of a multiplier.
@@ -19,7 +29,8 @@ on the unknowns instead of a multiplier.
 
 from __future__ import annotations
 
-import itertools
+from dataclasses import dataclass
+from typing import Any
 
 from mpi4py import MPI
 
@@ -34,25 +45,17 @@ from fenicsbeam import kinematics as kin
 from fenicsbeam.centreline import quaternion_to_matrix
 from fenicsbeam.geometry import (
     BeamMesh,
+    Group,
     ReferenceFields,
     cellwise,
+    chord_fields,
     create_beam_mesh,
     lagrange_element,
 )
-from fenicsbeam.scene import Scene, SceneError
+from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
+from fenicsbeam.scene import Scene, SceneError, check_scene
 
-__all__ = ["BeamProblem"]
-
-_counter = itertools.count()
-
-
-def _orthonormal_basis(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """A rotation matrix whose third column is ``axis`` (unit), shape (3, 3)."""
-    a = axis / np.linalg.norm(axis)
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    b1 = np.cross(helper, a)
-    b1 /= np.linalg.norm(b1)
-    return np.column_stack([b1, np.cross(a, b1), a])
+__all__ = ["BeamGroup", "BeamProblem", "JointState"]
 
 
 def _vertex_dofs(V: dolfinx.fem.FunctionSpace, vertex: int) -> npt.NDArray[np.int32]:
@@ -62,20 +65,13 @@ def _vertex_dofs(V: dolfinx.fem.FunctionSpace, vertex: int) -> npt.NDArray[np.in
     )
 
 
-def _check_supports(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
+def _pivot_axes(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
     """Pivot axis per beam; raises on scenes the discretisation cannot represent."""
     index = {b.name: i for i, b in enumerate(scene.beams)}
     axes: dict[int, npt.NDArray[np.float64]] = {}
-    supported = {index[s.beam] for s in scene.supports}
-    for i, b in enumerate(scene.beams):
-        if i not in supported:
-            raise SceneError(
-                f"{scene.source}: beam {b.name!r} has no support: it would move as a rigid body"
-            )
     for s in scene.supports:
-        if s.kind != "pivot":
+        if s.kind != "pivot" or s.axis is None:
             continue
-        assert s.axis is not None
         a = np.asarray(s.axis, dtype=np.float64)
         a /= np.linalg.norm(a)
         i = index[s.beam]
@@ -88,59 +84,115 @@ def _check_supports(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
     return axes
 
 
+@dataclass
+class BeamGroup:
+    """The unknowns and UFL kinematics of one group of beams.
+
+    Attributes:
+        group: its mesh and maps.
+        W: mixed space of (u, q, mu) on the group's mesh.
+        w: the unknown function.
+        reference: reference position and frame fields.
+        u, q, r, mu: displacement, spatial rotation quaternion, position, gauge multiplier.
+        Lambda: current frame [d1, d2, d3], shape (3, 3).
+        Gamma, K: material strains, shape (3,).
+        n, m: spatial internal force and moment, shape (3,).
+        strain_energy_density: w of eq. (5), per unit reference length.
+        dx: beam measure of this group (reduced Gauss; multiply by ``jac`` for ds).
+    """
+
+    group: Group
+    W: dolfinx.fem.FunctionSpace
+    w: dolfinx.fem.Function
+    reference: ReferenceFields
+    u: ufl.core.expr.Expr
+    q_local: ufl.core.expr.Expr
+    q: ufl.core.expr.Expr
+    r: ufl.core.expr.Expr
+    mu: ufl.core.expr.Expr
+    Lambda: ufl.core.expr.Expr
+    Gamma: ufl.core.expr.Expr
+    K: ufl.core.expr.Expr
+    n: ufl.core.expr.Expr
+    m: ufl.core.expr.Expr
+    strain_energy_density: ufl.core.expr.Expr
+    dx: ufl.Measure
+    test: ufl.Argument
+    dq: ufl.core.expr.Expr
+
+
+@dataclass(frozen=True)
+class JointState:
+    """What a user reads off a joint (current configuration).
+
+    Attributes:
+        angle: relative rotation about the hinge axis (rad, signed; total angle for a
+            spherical joint).
+        slide: separation along the slide axis (length).
+        force: internal force transmitted at the joint (= n at the child's start), (3,).
+        moment: internal moment at the joint (= m at the child's start), (3,).
+        position_gap: constrained components of g_r (should vanish), (3,).
+        rotation_gap: constrained components of g_theta (should vanish), (3,).
+    """
+
+    angle: float
+    slide: float
+    force: npt.NDArray[np.float64]
+    moment: npt.NDArray[np.float64]
+    position_gap: npt.NDArray[np.float64]
+    rotation_gap: npt.NDArray[np.float64]
+
+
 class BeamProblem:
     """Spaces, fields and forms of a scene; the UFL objects are public for extension.
 
     Attributes:
         scene: the description solved.
-        beam_mesh: parent mesh and its bookkeeping.
-        reference: reference position and frame fields.
-        W: mixed space of (u, q, mu) on every node.
-        w: the unknown function.
+        beam_mesh: parent mesh, groups and joint sites.
+        groups: unknowns and kinematics of each beam group.
+        multipliers: joint multipliers, one DG0 (6,) function per slot (empty without joints).
         load_factor: :class:`dolfinx.fem.Constant` scaling every load, 0 to 1.
-        u, q, r: displacement, spatial rotation quaternion, current position (UFL).
-        Lambda: current frame [d1, d2, d3], shape (3, 3) (UFL).
-        Gamma, K: material strains (UFL), shape (3,).
-        n, m: spatial internal force and moment (UFL), shape (3,).
-        energy: total potential energy of the conservative parts (UFL form, a number).
-        virtual_work: virtual work of the non-conservative loads (UFL form, linear in the test
-            function).
-        dx: beam measure (reduced Gauss quadrature; integrate ``f * jac * dx`` for ds).
+        tau, jac: chord direction and ds/dx (DG0 on the parent mesh).
+        energy: total potential of the conservative parts (UFL form, a number).
+        virtual_work: virtual work of the moments, per unknown block (UFL forms or None).
+        bcs: Dirichlet conditions (supports, inactive joint multipliers); a list that may
+            change between solves (end stops), never re-created.
     """
 
     def __init__(self, scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD):
         """Build the discretisation of ``scene`` on ``comm`` (collective)."""
         self.scene = scene
-        pivot_axes = _check_supports(scene)  # before any collective call
-        degree = scene.solver.degree
+        pivot_axes = _pivot_axes(scene)  # checks first: before any collective call
+        check_scene(scene)
+        self._index = {b.name: i for i, b in enumerate(scene.beams)}
         self.beam_mesh: BeamMesh = create_beam_mesh(scene, comm)
         msh = self.beam_mesh.mesh
-        self.reference = ReferenceFields.create(self.beam_mesh, degree)
-        self._index = {b.name: i for i, b in enumerate(scene.beams)}
-
-        element = basix.ufl.mixed_element(
-            [
-                lagrange_element(degree, (3,)),
-                lagrange_element(degree, (4,)),
-                lagrange_element(degree),
-            ]
-        )
-        self.W = dolfinx.fem.functionspace(msh, element)
-        self.w = dolfinx.fem.Function(self.W, name="unknowns")
-        self._set_identity_rotation()
+        self.tau, self.jac = chord_fields(self.beam_mesh)
         self.load_factor = dolfinx.fem.Constant(msh, 0.0)
-
+        self._zero = dolfinx.fem.Constant(msh, 0.0)
         self._define_data(pivot_axes)
-        self._define_kinematics()
-        self._define_forms()
-        self.bcs = self._define_supports()
+        cell_tags = dolfinx.mesh.meshtags(
+            msh, 1, np.arange(len(self.beam_mesh.cell_beam), dtype=np.int32),
+            self.beam_mesh.cell_group(),
+        )  # fmt: skip
+        degree = scene.solver.degree
+        self._dx = ufl.Measure(
+            "dx", domain=msh, subdomain_data=cell_tags,
+            metadata={"quadrature_degree": 2 * degree - 1},
+        )  # fmt: skip
+        self._dx_nodes = ufl.Measure(
+            "dx", domain=msh, subdomain_data=cell_tags,
+            metadata={"quadrature_rule": "GLL", "quadrature_degree": 2 * degree - 1},
+        )  # fmt: skip
+        self._ds = ufl.Measure("ds", domain=msh, subdomain_data=self.beam_mesh.facet_tags)
+        self.groups = [self._define_group(g) for g in self.beam_mesh.groups]
+        self.multipliers = self._define_joint_data()
         self._extra_energy: list[ufl.Form] = []
+        self._define_forms()
+        self.bcs: list[dolfinx.fem.DirichletBC] = self._define_supports()
+        self.bcs += self._define_inactive_multipliers()
 
     # -- set-up ---------------------------------------------------------------------------
-    def _set_identity_rotation(self) -> None:
-        _, dofs = self.W.sub(1).sub(0).collapse()
-        self.w.x.array[dofs] = 1.0
-
     def _define_data(self, pivot_axes: dict[int, npt.NDArray[np.float64]]) -> None:
         """Cellwise section data and loads, and vertex-valued point loads (all Functions)."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
@@ -153,12 +205,7 @@ class BeamProblem:
         cellwise(self.C_N, np.array([b.section.force_stiffness() for b in beams])[bm.cell_beam])
         cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
         cellwise(self.f, np.array([b.force_per_length for b in beams])[bm.cell_beam])
-        bases = np.array(
-            [
-                _orthonormal_basis(pivot_axes[i]) if i in pivot_axes else np.eye(3)
-                for i in range(len(beams))
-            ]
-        )
+        bases = np.array([orthonormal_basis(pivot_axes.get(i)) for i in range(len(beams))])
         cellwise(self.B, bases[bm.cell_beam])
 
         P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
@@ -168,127 +215,364 @@ class BeamProblem:
         self.pivot_stiffness = dolfinx.fem.Function(
             dolfinx.fem.functionspace(msh, ("Lagrange", 1)), name="pivot_stiffness"
         )
-
-        def at_vertex(f: dolfinx.fem.Function, beam: str, at: str, value: npt.ArrayLike) -> None:
-            v = bm.end_vertices.get((self._index[beam], at))
-            if v is not None:
-                dof = _vertex_dofs(f.function_space, v)
-                bs = f.function_space.dofmap.bs
-                f.x.array.reshape(-1, bs)[dof] += np.asarray(value)
-
+        joint_ends = self._joint_ends()
+        self._joint_loads: dict[int, npt.NDArray[np.float64]] = {}
         for load in self.scene.loads:
-            at_vertex(self.point_force, load.beam, load.at, load.force)
-            moment = self.dead_moment if load.moment_type == "dead" else self.follower_moment
-            at_vertex(moment, load.beam, load.at, load.moment)
+            values = np.zeros(9)
+            values[:3] = load.force
+            m = 3 if load.moment_type == "dead" else 6
+            values[m : m + 3] = load.moment
+            key = (load.beam, load.at)
+            if key in joint_ends:  # applied in that joint's integral, on the beam's side
+                j, side = joint_ends[key]
+                store = self._joint_loads.setdefault(j, np.zeros(18))
+                store[9 * side : 9 * side + 9] += values
+                continue
+            self._at_vertex(self.point_force, load.beam, load.at, values[:3])
+            self._at_vertex(self.dead_moment, load.beam, load.at, values[3:6])
+            self._at_vertex(self.follower_moment, load.beam, load.at, values[6:9])
         for s in self.scene.supports:
             if s.kind == "pivot":
-                at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+
+    def _joint_ends(self) -> dict[tuple[str, str], tuple[int, int]]:
+        """Beam ends at joints -> (joint carrying their loads, side 0 parent / 1 child)."""
+        ends: dict[tuple[str, str], tuple[int, int]] = {}
+        for i, j in enumerate(self.scene.joints):
+            ends.setdefault((j.parent, "end"), (i, 0))
+            ends[(j.child, "start")] = (i, 1)
+        return ends
+
+    def _at_vertex(self, f: dolfinx.fem.Function, beam: str, at: str, value: npt.ArrayLike) -> None:
+        v = self.beam_mesh.end_vertices.get((self._index[beam], at))
+        if v is not None:
+            dof = _vertex_dofs(f.function_space, v)
+            bs = f.function_space.dofmap.bs
+            f.x.array.reshape(-1, bs)[dof] += np.asarray(value)
 
     def d_ds(self, f: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
         """Derivative with respect to the reference arc length, ``(1/jac) grad(f) . tau``."""
-        return ufl.dot(ufl.grad(f), self.reference.tau) / self.reference.jac
+        return ufl.dot(ufl.grad(f), self.tau) / self.jac
 
-    def _define_kinematics(self) -> None:
-        """MODEL.md eqs. (2)-(4) and (6)."""
-        ref = self.reference
-        u, q_local, self.mu = ufl.split(self.w)
-        self.u = u
-        self.q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
-        self.r = ref.r0 + u
-        p = kin.multiply(self.q, ref.q0)
-        dp = kin.multiply(self.d_ds(self.q), ref.q0) + kin.multiply(self.q, self.d_ds(ref.q0))
-        self.Lambda = kin.rotation_matrix(p)
-        Lambda0 = kin.rotation_matrix(ref.q0)
-        self.Gamma = self.Lambda.T * self.d_ds(self.r) - Lambda0.T * self.d_ds(ref.r0)
-        self.K = kin.material_curvature(p, dp) - kin.material_curvature(ref.q0, self.d_ds(ref.q0))
-        N = ufl.as_vector([self.C_N[i] * self.Gamma[i] for i in range(3)])
-        M = ufl.as_vector([self.C_M[i] * self.K[i] for i in range(3)])
-        self.n = self.Lambda * N
-        self.m = self.Lambda * M
-        self.strain_energy_density = 0.5 * ufl.dot(self.Gamma, N) + 0.5 * ufl.dot(self.K, M)
-        self._q_local = q_local
-
-    def _define_forms(self) -> None:
-        """Energy (eq. 5 and the dead loads), the gauge constraint and the moments' work."""
+    def _define_group(self, group: Group) -> BeamGroup:
+        """Space, unknowns and kinematics of one group: MODEL.md eqs. (2)-(4) and (6)."""
         degree = self.scene.solver.degree
-        msh, jac, lf = self.beam_mesh.mesh, self.reference.jac, self.load_factor
-        # Reduced Gauss quadrature: degree points per cell; locking-free (DESIGN-NOTES).
-        self.dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": 2 * degree - 1})
-        # Gauss-Lobatto points = the Lagrange nodes: the gauge holds node by node.
-        dx_nodes = ufl.Measure(
-            "dx",
-            domain=msh,
-            metadata={"quadrature_rule": "GLL", "quadrature_degree": 2 * degree - 1},
+        element = basix.ufl.mixed_element(
+            [
+                lagrange_element(degree, (3,)),
+                lagrange_element(degree, (4,)),
+                lagrange_element(degree),
+            ]
         )
-        ds = ufl.Measure("ds", domain=msh)
-        scene = self.scene
+        W = dolfinx.fem.functionspace(group.mesh, element)
+        w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
+        _, dofs = W.sub(1).sub(0).collapse()
+        w.x.array[dofs] = 1.0  # identity rotation
+        ref = ReferenceFields.create(self.beam_mesh, group, degree)
 
-        energy = self.strain_energy_density * jac * self.dx
-        if any(any(b.force_per_length) for b in scene.beams):
-            energy -= lf * ufl.dot(self.f, self.u) * jac * self.dx
-        if any(any(ld.force) for ld in scene.loads):
-            energy -= lf * ufl.dot(self.point_force, self.u) * ds
-        if any(s.kind == "pivot" and s.stiffness > 0 for s in scene.supports):
-            phi = 2 * ufl.atan2(self._q_local[3], self._q_local[0])
-            energy += 0.5 * self.pivot_stiffness * phi**2 * ds
-        self.energy: ufl.Form = energy
-        self.gauge: ufl.Form = self.mu * (ufl.dot(self._q_local, self._q_local) - 1) * dx_nodes
-
-        v = ufl.TestFunction(self.W)
+        u, q_local, mu = ufl.split(w)
+        q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
+        r = ref.r0 + u
+        p = kin.multiply(q, ref.q0)
+        dp = kin.multiply(self.d_ds(q), ref.q0) + kin.multiply(q, self.d_ds(ref.q0))
+        Lambda = kin.rotation_matrix(p)
+        Lambda0 = kin.rotation_matrix(ref.q0)
+        Gamma = Lambda.T * self.d_ds(r) - Lambda0.T * self.d_ds(ref.r0)
+        K = kin.material_curvature(p, dp) - kin.material_curvature(ref.q0, self.d_ds(ref.q0))
+        N = ufl.as_vector([self.C_N[i] * Gamma[i] for i in range(3)])
+        M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
+        v = ufl.TestFunction(W)
         _, dq_local, _ = ufl.split(v)
         dq = ufl.as_vector([dq_local[0], *(self.B * kin.vector_part(dq_local))])
-        work = []
-        if any(ld.moment_type == "dead" and any(ld.moment) for ld in scene.loads):
-            work.append(lf * ufl.dot(self.dead_moment, kin.spatial_spin(self.q, dq)) * ds)
-        if any(ld.moment_type == "follower" and any(ld.moment) for ld in scene.loads):
-            work.append(lf * ufl.dot(self.follower_moment, kin.material_spin(self.q, dq)) * ds)
-        self.virtual_work: ufl.Form | None = sum(work[1:], work[0]) if work else None
-        self._test = v
+        return BeamGroup(
+            group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
+            Lambda=Lambda, Gamma=Gamma, K=K, n=Lambda * N, m=Lambda * M,
+            strain_energy_density=0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
+            dx=self._dx(group.index), test=v, dq=dq,
+        )  # fmt: skip
+
+    def _define_joint_data(self) -> list[dolfinx.fem.Function]:
+        """Per slot: the multipliers and the joints' frames, springs, offsets and loads."""
+        bm = self.beam_mesh
+        self._slot_data: list[dict[str, dolfinx.fem.Function]] = []
+        multipliers = []
+        for k, (point_mesh, pmap) in enumerate(bm.slot_meshes):
+            shapes: dict[str, tuple[int, ...]] = {
+                "hinge": (3, 3),
+                "slide": (3, 3),
+                "carried": (),
+                "springs": (len(SPRINGS),),
+                "offset": (3,),
+                "loads": (18,),
+                "multipliers": (6,),
+            }
+            data = {
+                key: dolfinx.fem.Function(
+                    dolfinx.fem.functionspace(point_mesh, ("DG", 0, shape)), name=f"{key}_{k}"
+                )
+                for key, shape in shapes.items()
+            }
+            multipliers.append(data.pop("multipliers"))
+            ncells = point_mesh.topology.index_map(0)
+            vertices = pmap.sub_topology_to_topology(
+                np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
+            )
+            cell_of_vertex = {int(v): c for c, v in enumerate(vertices)}
+            for site in bm.joints:
+                if site.slot != k or site.vertex < 0:
+                    continue
+                joint = self.scene.joints[site.joint]
+                kind = KINDS[joint.kind]
+                cell = cell_of_vertex[site.vertex]
+                values: dict[str, Any] = {
+                    "hinge": orthonormal_basis(kind.hinge_axis(joint)),
+                    "slide": orthonormal_basis(kind.slide_axis(joint)),
+                    "carried": float(kind.carried(joint)),
+                    "springs": [kind.springs(joint).get(name, 0.0) for name in SPRINGS],
+                    "loads": self._joint_loads.get(site.joint, np.zeros(18)),
+                }
+                for key, value in values.items():
+                    f = data[key]
+                    bs = f.function_space.dofmap.bs
+                    dof = f.function_space.dofmap.list[cell, 0]
+                    f.x.array[dof * bs : (dof + 1) * bs] = np.ravel(value)
+            self._slot_data.append(data)
+        return multipliers
+
+    def _joint_measure(self) -> list[tuple[int, int, int, int]]:
+        """Integration ids of the joints: (id, slot, parent group, child group)."""
+        bm, scene = self.beam_mesh, self.scene
+        entities: dict[tuple[int, int, int], list[int]] = {}
+        c2v = bm.mesh.topology.connectivity(1, 0)
+        for site in bm.joints:
+            j = scene.joints[site.joint]
+            a = bm.beam_group[self._index[j.parent]]
+            b = bm.beam_group[self._index[j.child]]
+            key = (site.slot, a, b)
+            items = entities.setdefault(key, [])
+            if site.owned:  # integrate each joint once
+                lp = list(c2v.links(site.parent_cell)).index(site.vertex)
+                lc = list(c2v.links(site.child_cell)).index(site.vertex)
+                items += [site.parent_cell, lp, site.child_cell, lc]
+        ids = sorted(entities)
+        self._dS = ufl.Measure(
+            "dS",
+            domain=bm.mesh,
+            subdomain_data=[
+                (i, np.array(entities[key], dtype=np.int32)) for i, key in enumerate(ids)
+            ],
+        )
+        return [(i, *key) for i, key in enumerate(ids)]
+
+    def _define_forms(self) -> None:
+        """Energy (eq. 5, the dead loads, the joints), the gauge, the moments' work."""
+        scene, lf, jac = self.scene, self.load_factor, self.jac
+        energy: ufl.Form | None = None
+        gauge: ufl.Form | None = None
+        work: list[list[ufl.Form]] = [[] for _ in self.groups]
+
+        def add(total: ufl.Form | None, term: ufl.Form) -> ufl.Form:
+            return term if total is None else total + term
+
+        has_f = any(any(b.force_per_length) for b in scene.beams)
+        free_loads = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_ends()]
+        has_force = any(any(ld.force) for ld in free_loads)
+        has_dead = any(ld.moment_type == "dead" and any(ld.moment) for ld in free_loads)
+        has_follower = any(ld.moment_type == "follower" and any(ld.moment) for ld in free_loads)
+        has_pivot_spring = any(s.kind == "pivot" and s.stiffness > 0 for s in scene.supports)
+        for i, g in enumerate(self.groups):
+            dx, ds = g.dx, self._ds(g.group.index)
+            energy = add(energy, g.strain_energy_density * jac * dx)
+            gauge = add(gauge, g.mu * (ufl.dot(g.q_local, g.q_local) - 1) * self._dx_nodes(i))
+            if has_f:
+                energy -= lf * ufl.dot(self.f, g.u) * jac * dx
+            if has_force:
+                energy -= lf * ufl.dot(self.point_force, g.u) * ds
+            if has_pivot_spring:
+                phi = 2 * ufl.atan2(g.q_local[3], g.q_local[0])
+                energy += 0.5 * self.pivot_stiffness * phi**2 * ds
+            if has_dead:
+                work[i].append(lf * ufl.dot(self.dead_moment, kin.spatial_spin(g.q, g.dq)) * ds)
+            if has_follower:
+                work[i].append(
+                    lf * ufl.dot(self.follower_moment, kin.material_spin(g.q, g.dq)) * ds
+                )
+        if scene.joints:
+            energy = add(energy, self._joint_lagrangian(work))
+        assert energy is not None and gauge is not None
+        self.energy: ufl.Form = energy
+        self.gauge: ufl.Form = gauge
+        self.virtual_work: list[ufl.Form | None] = [
+            sum(w[1:], w[0]) if w else None for w in work
+        ] + [None] * len(self.multipliers)
+
+    def _joint_lagrangian(self, work: list[list[ufl.Form]]) -> ufl.Form:
+        """Constraints lambda . g, springs Q and joint-vertex loads, MODEL.md eqs. (12)-(37)."""
+        scene, lf = self.scene, self.load_factor
+        present = {
+            name for j in scene.joints for name, k in KINDS[j.kind].springs(j).items() if k > 0
+        }
+        has_loads = bool(self._joint_loads)
+        total: ufl.Form | None = None
+        for i, slot, a, b in self._joint_measure():
+            gp, gc = self.groups[a], self.groups[b]
+            data = {key: f("+") for key, f in self._slot_data[slot].items()}
+            lam = self.multipliers[slot]("+")
+            qp, qc = gp.q("+"), gc.q("-")
+            S0 = data["slide"]
+            S = data["carried"] * kin.rotation_matrix(qp) * S0 + (1 - data["carried"]) * S0
+            terms = JointTerms(
+                gap=gc.r("-") - gp.r("+"),
+                slide_frame=S,
+                relative=kin.multiply(kin.conjugate(qp), qc),
+                hinge_frame=data["hinge"],
+            )
+            g_r = S.T * terms.gap - data["offset"]
+            g_t = data["hinge"].T * kin.vector_part(terms.relative)
+            density = ufl.dot(ufl.as_vector([lam[k] for k in range(3)]), g_r) + ufl.dot(
+                ufl.as_vector([lam[k] for k in range(3, 6)]), g_t
+            )
+            # Zero, but gives the multiplier block its diagonal (for the inactive ones' rows).
+            density += 0.5 * self._zero * ufl.dot(lam, lam)
+            for k, name in enumerate(SPRINGS):
+                if name in present:
+                    density += data["springs"][k] * SPRINGS[name](terms)
+            if has_loads:
+                L = data["loads"]
+                F_p = ufl.as_vector([L[k] for k in range(3)])
+                F_c = ufl.as_vector([L[k] for k in range(9, 12)])
+                density -= lf * (ufl.dot(F_p, gp.u("+")) + ufl.dot(F_c, gc.u("-")))
+                for side, (g, rst) in enumerate(((gp, "+"), (gc, "-"))):
+                    Md = ufl.as_vector([L[9 * side + k] for k in range(3, 6)])
+                    Mf = ufl.as_vector([L[9 * side + k] for k in range(6, 9)])
+                    spin = kin.spatial_spin(g.q(rst), g.dq(rst))
+                    body = kin.material_spin(g.q(rst), g.dq(rst))
+                    work[a if side == 0 else b].append(
+                        lf * (ufl.dot(Md, spin) + ufl.dot(Mf, body)) * self._dS(i)
+                    )
+            total = density * self._dS(i) if total is None else total + density * self._dS(i)
+        assert total is not None
+        return total
 
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0, q = 1, mu = 0. Pivot (eq. 9): u = 0, q1 = q2 = 0 in ``B``."""
-        W, bm = self.W, self.beam_mesh
-        fixed: dict[tuple[int, ...], list[int]] = {}
-        for s in self.scene.supports:
-            v = bm.end_vertices.get((self._index[s.beam], s.at))
-            vertices = [] if v is None else [v]
-            comps: list[tuple[int, ...]] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2)]
-            if s.kind == "clamp":
-                comps += [(1, 0), (1, 3), (2,)]
-            for c in comps:
-                fixed.setdefault(c, []).extend(vertices)
+        bm = self.beam_mesh
         bcs = []
-        for c, vertices in sorted(fixed.items()):
-            V = W.sub(c[0]) if len(c) == 1 else W.sub(c[0]).sub(c[1])
-            dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
-            value = 1.0 if c == (1, 0) else 0.0
-            bcs.append(dolfinx.fem.dirichletbc(np.float64(value), dofs, V))
+        for g in self.groups:
+            fixed: dict[tuple[int, ...], list[int]] = {}
+            for s in self.scene.supports:
+                b = self._index[s.beam]
+                v = bm.end_vertices.get((b, s.at))
+                in_group = bm.beam_group[b] == g.group.index and v is not None
+                vertices = [int(g.group.vertex_to_sub[v])] if in_group and v is not None else []
+                comps: list[tuple[int, ...]] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2)]
+                if s.kind == "clamp":
+                    comps += [(1, 0), (1, 3), (2,)]
+                for c in comps:
+                    fixed.setdefault(c, []).extend(vertices)
+            for c, vertices in sorted(fixed.items()):
+                V = g.W.sub(c[0]) if len(c) == 1 else g.W.sub(c[0]).sub(c[1])
+                dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
+                value = 1.0 if c == (1, 0) else 0.0
+                bcs.append(dolfinx.fem.dirichletbc(np.float64(value), dofs, V))
         return bcs
+
+    def _multiplier_dofs(
+        self, slot: int, component: int, joints: list[int]
+    ) -> npt.NDArray[np.int32]:
+        """Dofs of one multiplier component of ``joints`` (collective)."""
+        point_mesh, pmap = self.beam_mesh.slot_meshes[slot]
+        ncells = point_mesh.topology.index_map(0)
+        vertices = pmap.sub_topology_to_topology(
+            np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
+        )
+        cell_of_vertex = {int(v): c for c, v in enumerate(vertices)}
+        sites = self.beam_mesh.joints
+        cells = [cell_of_vertex[sites[j].vertex] for j in joints if sites[j].vertex >= 0]
+        V = self.multipliers[slot].function_space.sub(component)
+        return dolfinx.fem.locate_dofs_topological(V, 0, np.array(cells, dtype=np.int32))
+
+    def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
+        """Multipliers of the constraints a joint kind does not have are held at zero."""
+        bcs = []
+        for slot, lam in enumerate(self.multipliers):
+            for c in range(6):
+                inactive = []
+                for site in self.beam_mesh.joints:
+                    kind = KINDS[self.scene.joints[site.joint].kind]
+                    active = (kind.position + kind.rotation)[c]
+                    if site.slot == slot and not active:
+                        inactive.append(site.joint)
+                dofs = self._multiplier_dofs(slot, c, inactive)
+                bcs.append(
+                    dolfinx.fem.dirichletbc(np.float64(0.0), dofs, lam.function_space.sub(c))
+                )
+        return bcs
+
+    # -- the public forms -------------------------------------------------------------------
+    @property
+    def unknowns(self) -> list[dolfinx.fem.Function]:
+        """Every unknown function: the groups' then the joint multipliers'."""
+        return [g.w for g in self.groups] + self.multipliers
 
     def set_load_factor(self, value: float) -> None:
         """Scale every load by ``value`` (0: reference configuration, 1: full load)."""
         self.load_factor.value = value  # type: ignore[assignment]
 
-    # -- the public forms -------------------------------------------------------------------
     def add_energy(self, term: ufl.Form) -> None:
-        """Add an energy term (a UFL functional of ``u``, ``q``, ``r``...) before solving."""
+        """Add an energy term (a UFL form of the groups' ``u``, ``q``, ``r``) before solving."""
         self._extra_energy.append(term)
 
-    def residual(self) -> ufl.Form:
-        """Stationarity of energy + gauge, minus the moments' virtual work: MODEL.md [P]."""
+    def residual(self) -> list[ufl.Form]:
+        """Stationarity of the Lagrangian minus the moments' virtual work: MODEL.md [P]."""
         lagrangian = self.energy + self.gauge
         for term in self._extra_energy:
             lagrangian += term
-        F = ufl.derivative(lagrangian, self.w, self._test)
-        if self.virtual_work is not None:
-            F -= self.virtual_work
-        return F
+        tests = [g.test for g in self.groups] + [
+            ufl.TestFunction(m.function_space) for m in self.multipliers
+        ]
+        forms = []
+        for f, v, vw in zip(self.unknowns, tests, self.virtual_work, strict=True):
+            F = ufl.derivative(lagrangian, f, v)
+            forms.append(F if vw is None else F - vw)
+        return forms
 
-    def jacobian(self, F: ufl.Form) -> ufl.Form:
-        """Exact (unsymmetric where moments are dead or follower) tangent of ``F``."""
-        return ufl.derivative(F, self.w, ufl.TrialFunction(self.W))
+    def jacobian(self, F: list[ufl.Form]) -> list[list[ufl.Form | None]]:
+        """Exact (unsymmetric where moments are dead or follower) tangent, block by block."""
+        blocks: list[list[ufl.Form | None]] = []
+        for Fi in F:
+            row: list[ufl.Form | None] = []
+            for f in self.unknowns:
+                Jij = ufl.derivative(Fi, f, ufl.TrialFunction(f.function_space))
+                Jij = ufl.algorithms.expand_derivatives(Jij)
+                row.append(None if Jij.empty() else Jij)
+            blocks.append(row)
+        return blocks
+
+    @property
+    def entity_maps(self) -> list[dolfinx.mesh.EntityMap]:
+        """Entity maps of the groups' and the slots' submeshes to the parent."""
+        maps = [g.group.entity_map for g in self.groups if g.group.entity_map is not None]
+        return maps + [pmap for _, pmap in self.beam_mesh.slot_meshes]
 
     # -- reading results ---------------------------------------------------------------------
+    def _node_state(self, beam: int, vertex: int) -> tuple[npt.NDArray[np.float64], ...]:
+        """Position, spatial rotation quaternion q and frame at a local parent vertex."""
+        g = self.groups[self.beam_mesh.beam_group[beam]]
+        v = int(g.group.vertex_to_sub[vertex])
+        x = g.w.x.array
+        u = np.array([x[_vertex_dofs(g.W.sub(0).sub(i), v)[0]] for i in range(3)])
+        ql = np.array([x[_vertex_dofs(g.W.sub(1).sub(i), v)[0]] for i in range(4)])
+        d = _vertex_dofs(g.reference.r0.function_space, v)[0]
+        r0 = g.reference.r0.x.array.reshape(-1, 3)[d]
+        q0 = g.reference.q0.x.array.reshape(-1, 4)[d]
+        v2c = self.beam_mesh.mesh.topology.connectivity(0, 1)
+        cell = next(c for c in v2c.links(vertex) if self.beam_mesh.cell_beam[c] == beam)
+        B = self.B.x.array.reshape(-1, 3, 3)[self.B.function_space.dofmap.list[cell, 0]]
+        q = np.concatenate([[ql[0]], B @ ql[1:]])
+        frame = quaternion_to_matrix(q[None])[0] @ quaternion_to_matrix(q0[None])[0]
+        return r0 + u, q, frame
+
     def end_state(
         self, beam: str, at: str
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
@@ -296,20 +580,98 @@ class BeamProblem:
 
         Collective: the rank owning the end vertex computes, all ranks receive.
         """
-        bm = self.beam_mesh
-        v = bm.owned_vertex(self._index[beam], at)
-        data = np.zeros(3 + 9 + 1)
+        b = self._index[beam]
+        v = self.beam_mesh.owned_vertex(b, at)
+        data = np.zeros(12)
         if v is not None:
-            u = [self.w.x.array[_vertex_dofs(self.W.sub(0).sub(i), v)[0]] for i in range(3)]
-            ql = [self.w.x.array[_vertex_dofs(self.W.sub(1).sub(i), v)[0]] for i in range(4)]
-            ref = self.reference
-            d = _vertex_dofs(ref.r0.function_space, v)[0]
-            r0 = ref.r0.x.array.reshape(-1, 3)[d]
-            q0 = ref.q0.x.array.reshape(-1, 4)[d]
-            cell = bm.mesh.topology.connectivity(0, 1).links(v)[0]
-            B = self.B.x.array.reshape(-1, 3, 3)[self.B.function_space.dofmap.list[cell, 0]]
-            q = np.concatenate([[ql[0]], B @ np.array(ql[1:])])
-            frame = quaternion_to_matrix(q[None])[0] @ quaternion_to_matrix(q0[None])[0]
-            data = np.concatenate([r0 + np.array(u), frame.ravel(), [1.0]])
-        data = bm.comm.allreduce(data, op=MPI.SUM)
+            r, _, frame = self._node_state(b, v)
+            data = np.concatenate([r, frame.ravel()])
+        data = self.beam_mesh.comm.allreduce(data, op=MPI.SUM)
         return data[:3], data[3:12].reshape(3, 3)
+
+    def joint_state(self, name: str) -> JointState:
+        """Angle, slide, transmitted force and moment of a joint (collective)."""
+        names = [j.name for j in self.scene.joints]
+        if name not in names:
+            raise KeyError(f"no joint named {name!r}")
+        i = names.index(name)
+        site = self.beam_mesh.joints[i]
+        joint = self.scene.joints[i]
+        data = np.zeros(2 + 3 * 4)
+        if site.owned:
+            data = self._local_joint_state(i)
+        data = self.beam_mesh.comm.allreduce(data, op=MPI.SUM)
+        kind = KINDS[joint.kind]
+        mask = np.array(kind.position + kind.rotation, dtype=float)
+        return JointState(
+            angle=float(data[0]), slide=float(data[1]), force=data[2:5], moment=data[5:8],
+            position_gap=data[8:11] * mask[:3], rotation_gap=data[11:14] * mask[3:],
+        )  # fmt: skip
+
+    def _local_joint_state(self, i: int) -> npt.NDArray[np.float64]:
+        """The joint's numbers on the rank owning its vertex, from nodal values."""
+        joint, site = self.scene.joints[i], self.beam_mesh.joints[i]
+        kind = KINDS[joint.kind]
+        rp, qp, _ = self._node_state(self._index[joint.parent], site.vertex)
+        rc, qc, _ = self._node_state(self._index[joint.child], site.vertex)
+        Rp = quaternion_to_matrix(qp[None])[0]
+        hinge = orthonormal_basis(kind.hinge_axis(joint))
+        S = orthonormal_basis(kind.slide_axis(joint))
+        if kind.carried(joint):
+            S = Rp @ S
+        rel = _quaternion_product(_conjugate(qp), qc)
+        s, v = rel[0], rel[1:]
+        a = hinge[:, 2]
+        angle = (
+            2 * np.arctan2(a @ v, s)
+            if kind.name != "spherical"
+            else 2 * np.arctan2(np.linalg.norm(v), abs(s))
+        )
+        gap = rc - rp
+        slide = float(S[:, 2] @ gap)
+        lam = self._joint_multipliers(i)
+        springs = kind.springs(joint)
+        # n at the child's start: d(L)/d(r_c), L = lambda . g + springs
+        force = S @ lam[:3] + springs.get("slide", 0.0) * slide * S[:, 2]
+        # m at the child's start: d(L)/d(theta_c) with d(q_p^* q_c) = 1/2 (0, Rp^T dtheta) rel
+        moment = (
+            0.5
+            * Rp
+            @ sum(
+                (lam[3 + k] * (s * hinge[:, k] + np.cross(v, hinge[:, k])) for k in range(3)),
+                np.zeros(3),
+            )
+        )
+        if "revolute_sine" in springs:
+            moment += springs["revolute_sine"] * np.sin(angle) * (Rp @ a)
+        if "revolute_linear" in springs:
+            moment += springs["revolute_linear"] * angle * (Rp @ a)
+        if "spherical" in springs and np.linalg.norm(v) > 0:
+            moment += springs["spherical"] * np.sin(angle) * (Rp @ (v / np.linalg.norm(v)))
+        g_r = S.T @ gap
+        g_t = hinge.T @ v
+        return np.concatenate([[angle, slide], force, moment, g_r, g_t])
+
+    def _joint_multipliers(self, i: int) -> npt.NDArray[np.float64]:
+        site = self.beam_mesh.joints[i]
+        point_mesh, pmap = self.beam_mesh.slot_meshes[site.slot]
+        ncells = point_mesh.topology.index_map(0)
+        vertices = pmap.sub_topology_to_topology(
+            np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
+        )
+        cell = int(np.flatnonzero(vertices == site.vertex)[0])
+        lam = self.multipliers[site.slot]
+        dof = lam.function_space.dofmap.list[cell, 0]
+        return lam.x.array[6 * dof : 6 * dof + 6].copy()
+
+
+def _conjugate(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    return np.concatenate([[q[0]], -q[1:]])
+
+
+def _quaternion_product(
+    a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    return np.concatenate(
+        [[a[0] * b[0] - a[1:] @ b[1:]], a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:])]
+    )

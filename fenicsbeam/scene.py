@@ -16,11 +16,13 @@ from typing import Any, Literal, NoReturn
 __all__ = [
     "Arc",
     "Beam",
+    "Joint",
     "Load",
     "Scene",
     "SceneError",
     "Section",
     "SolverOptions",
+    "check_scene",
     "Support",
     "load_scene",
     "parse_scene",
@@ -156,6 +158,44 @@ class Load:
 
 
 @dataclass(frozen=True)
+class Joint:
+    """An articulation between the end of ``parent`` and the start of ``child``.
+
+    MODEL.md eqs. (12)-(15) (revolute), (30)-(33) (prismatic), (35)-(37) (cylindrical); a
+    rigid joint welds the two ends at any angle; a spherical joint is a ball joint.
+
+    Attributes:
+        name: unique name (default ``"<parent>-<child>"``).
+        kind: ``"revolute" | "prismatic" | "cylindrical" | "rigid" | "spherical"``.
+        parent: beam whose end is joined.
+        child: beam whose start is joined (each beam is the child of at most one joint).
+        axis: hinge or slide axis in the reference configuration (unit), shape (3,).
+        stiffness: revolute, spherical: moment per radian; prismatic: force per length.
+        law: ``"sine"`` (moment kappa sin(phi), energy kappa (1 - cos phi)) or ``"linear"``
+            (moment kappa phi); revolute and cylindrical.
+        rotational_stiffness: cylindrical: moment per radian.
+        axial_stiffness: cylindrical: force per length.
+        axis_frame: prismatic and cylindrical slide axis ``"parent"`` (carried by the
+            parent's end frame, exact) or ``"global"`` (fixed in space, the report's first
+            approximation).
+        max_slide: end stops of a prismatic or cylindrical joint, ``|slide| <= max_slide``
+            (``None``: no stops).
+    """
+
+    name: str
+    kind: Literal["revolute", "prismatic", "cylindrical", "rigid", "spherical"]
+    parent: str
+    child: str
+    axis: Vector | None = None
+    stiffness: float = 0.0
+    law: Literal["sine", "linear"] = "sine"
+    rotational_stiffness: float = 0.0
+    axial_stiffness: float = 0.0
+    axis_frame: Literal["parent", "global"] = "parent"
+    max_slide: float | None = None
+
+
+@dataclass(frozen=True)
 class SolverOptions:
     """Discretisation and nonlinear-solver settings.
 
@@ -179,11 +219,26 @@ class SolverOptions:
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene: beams, supports, loads and solver settings."""
+    """A validated scene: beams, supports, loads, joints and solver settings.
+
+    Every connected component of beams (linked through joints) has at least one support;
+    each beam is the child of at most one joint and the joints form no cycle, so the beams
+    form trees rooted at beams that are no joint's child.
+
+    Attributes:
+        beams: the beams, in file order (names unique).
+        supports: at most one per beam end.
+        loads: point loads at beam ends.
+        joints: articulations, each from a parent's end to a child's start (names unique).
+        solver: discretisation and nonlinear-solver settings.
+        source: name put at the start of error messages (usually the scene file).
+
+    """
 
     beams: tuple[Beam, ...]
     supports: tuple[Support, ...] = ()
     loads: tuple[Load, ...] = ()
+    joints: tuple[Joint, ...] = ()
     solver: SolverOptions = field(default_factory=SolverOptions)
     source: str = "<scene>"
 
@@ -205,7 +260,34 @@ _MAX_ANGLE = 3600.0  # degrees (ten turns)
 _ENDS: tuple[Literal["start", "end"], ...] = ("start", "end")
 _KINDS: tuple[Literal["clamp", "pivot"], ...] = ("clamp", "pivot")
 _MOMENT_TYPES: tuple[Literal["dead", "follower"], ...] = ("dead", "follower")
-_TABLES = ("solver", "beam", "support", "load")
+_TABLES = ("solver", "beam", "support", "load", "joint")
+_JointKind = Literal["revolute", "prismatic", "cylindrical", "rigid", "spherical"]
+_JOINT_KINDS: tuple[_JointKind, ...] = (
+    "revolute",
+    "prismatic",
+    "cylindrical",
+    "rigid",
+    "spherical",
+)
+_LAWS: tuple[Literal["sine", "linear"], ...] = ("sine", "linear")
+_AXIS_FRAMES: tuple[Literal["parent", "global"], ...] = ("parent", "global")
+#: joint kind -> the kind-specific keys it allows (besides name, kind, parent, child)
+_JOINT_KEYS: dict[str, tuple[str, ...]] = {
+    "revolute": ("axis", "stiffness", "law"),
+    "prismatic": ("axis", "stiffness", "axis_frame", "max_slide"),
+    "cylindrical": (
+        "axis",
+        "law",
+        "rotational_stiffness",
+        "axial_stiffness",
+        "axis_frame",
+        "max_slide",
+    ),
+    "rigid": (),
+    "spherical": ("stiffness",),
+}
+_JOINT_AXIS = ("revolute", "prismatic", "cylindrical")  # kinds that require an axis
+_JOINT_OPTIONAL = tuple(dict.fromkeys(k for keys in _JOINT_KEYS.values() for k in keys))
 _DIRECT = ("EA", "GA1", "GA2", "GJ", "EI1", "EI2")
 _SHORTHANDS = {"GA": ("GA1", "GA2"), "EI": ("EI1", "EI2")}
 _MATERIAL = ("E", "G", "nu", "shear_factor", "section")
@@ -352,11 +434,11 @@ def _vector(
     return (x / length, y / length, z / length) if unit else (x, y, z)
 
 
-def _beam_name(value: Any, where: str, beams: Collection[str]) -> str:
-    """Check for the name of a defined beam."""
-    name = _string(value, where, "beam")
+def _beam_name(value: Any, where: str, beams: Collection[str], key: str = "beam") -> str:
+    """Check that ``value`` (the value of ``key``) names a defined beam."""
+    name = _string(value, where, key)
     if name not in beams:
-        _fail(where, f"'beam' {name!r} is not defined (beams: {_names(beams)})")
+        _fail(where, f"{key!r} {name!r} is not defined (beams: {_names(beams)})")
     return name
 
 
@@ -550,23 +632,138 @@ def _parse_load(table: Mapping[str, Any], where: str, beams: Collection[str]) ->
     )
 
 
+def _parse_joint(table: Mapping[str, Any], where: str, beams: Collection[str]) -> Joint:
+    """Parse one ``[[joint]]`` table (the scene-level checks are in ``_check_joints``)."""
+    _check_keys(
+        table, where, required=("kind", "parent", "child"), optional=("name", *_JOINT_OPTIONAL)
+    )
+    kind = _choice(table["kind"], where, "kind", _JOINT_KINDS)
+    allowed = _JOINT_KEYS[kind]
+    for key in _JOINT_OPTIONAL:
+        if key in table and key not in allowed:
+            kinds = ", ".join(k for k, keys in _JOINT_KEYS.items() if key in keys)
+            hint = (
+                "; use 'rotational_stiffness' and 'axial_stiffness'"
+                if key == "stiffness" and kind == "cylindrical"
+                else ""
+            )
+            _fail(where, f"{key!r} is not allowed for a {kind} joint ({kinds} only{hint})")
+    if kind in _JOINT_AXIS:
+        _require(table, where, ("axis",))
+    parent = _beam_name(table["parent"], where, beams, "parent")
+    child = _beam_name(table["child"], where, beams, "child")
+    if parent == child:
+        _fail(where, f"'parent' and 'child' are the same beam {parent!r}")
+    name = _string(table["name"], where, "name") if "name" in table else f"{parent}-{child}"
+    values: dict[str, Any] = {}
+    if "axis" in table:
+        values["axis"] = _vector(table["axis"], where, "axis", unit=True)
+    for key in ("stiffness", "rotational_stiffness", "axial_stiffness"):
+        if key in table:
+            values[key] = _positive(table[key], where, key, allow_zero=True)
+    if "law" in table:
+        values["law"] = _choice(table["law"], where, "law", _LAWS)
+    if "axis_frame" in table:
+        values["axis_frame"] = _choice(table["axis_frame"], where, "axis_frame", _AXIS_FRAMES)
+    if "max_slide" in table:
+        values["max_slide"] = _positive(table["max_slide"], where, "max_slide")
+    return Joint(name=name, kind=kind, parent=parent, child=child, **values)
+
+
+def check_scene(scene: Scene) -> None:
+    """Check the joint graph of a scene whose joints name defined, distinct beams.
+
+    Each beam is the child of at most one joint, the joints (parent -> child) form no cycle,
+    and every connected component of beams has a support.
+
+    Raises:
+        SceneError: naming the beams and joints at fault.
+
+    """
+    source = scene.source
+    parent_joint: dict[str, Joint] = {}  # child beam -> the joint at its start
+    for joint in scene.joints:
+        other = parent_joint.get(joint.child)
+        if other is not None:
+            _fail(
+                f"{source}: [[joint]] {joint.name!r}",
+                f"beam {joint.child!r} is already the child of joint {other.name!r} "
+                "(a beam's start can be joined to only one parent)",
+            )
+        parent_joint[joint.child] = joint
+
+    # With at most one parent per beam, a cycle is found by walking up from each beam.
+    order = {b.name: i for i, b in enumerate(scene.beams)}
+    done: set[str] = set()
+    for beam in scene.beams:
+        path: list[str] = []
+        name: str | None = beam.name
+        while name is not None and name not in done and name not in path:
+            path.append(name)
+            up = parent_joint.get(name)
+            name = None if up is None else up.parent
+        if name is not None and name in path:
+            cycle = path[path.index(name) :][::-1]  # parent -> child order
+            first = min(range(len(cycle)), key=lambda i: order[cycle[i]])
+            cycle = cycle[first:] + cycle[:first]
+            joints = _names(parent_joint[b].name for b in cycle[1:] + cycle[:1])
+            _fail(
+                source,
+                f"joints form a cycle: {' -> '.join([*cycle, cycle[0]])} (joints {joints})",
+            )
+        done.update(path)
+
+    # Without cycles or shared children the joints link the beams into trees.
+    neighbours: dict[str, list[str]] = {b.name: [] for b in scene.beams}
+    for joint in scene.joints:
+        neighbours[joint.parent].append(joint.child)
+        neighbours[joint.child].append(joint.parent)
+    supported = {s.beam for s in scene.supports}
+    seen: set[str] = set()
+    for beam in scene.beams:
+        if beam.name in seen:
+            continue
+        component, stack = {beam.name}, [beam.name]
+        while stack:
+            for other_name in neighbours[stack.pop()]:
+                if other_name not in component:
+                    component.add(other_name)
+                    stack.append(other_name)
+        seen |= component
+        if not component & supported:
+            members = sorted(component, key=order.__getitem__)
+            if len(members) == 1:
+                message = f"beam {members[0]!r} has no support: it would move as a rigid body"
+            else:
+                message = (
+                    f"beams {_names(members)} have no support: they would move as a rigid body"
+                )
+            _fail(source, message)
+
+
 def parse_scene(
     data: Mapping[str, Any], *, source: str = "<scene>", base_dir: Path | None = None
 ) -> Scene:
     """Validate a scene given as nested mappings (e.g. parsed TOML).
 
     Args:
-        data: the top-level table with ``solver``, ``beam``, ``support`` and ``load``.
+        data: the top-level table with ``solver``, ``beam``, ``support``, ``load`` and
+            ``joint``.
         source: name put at the start of every error message (usually the file name).
         base_dir: folder in which relative ``mesh`` paths are looked up first; the current
             directory is tried next.
 
     Returns:
-        The validated scene; vectors are float tuples, arc directions and axes and pivot axes
-        are normalised, mesh paths are resolved.
+        The validated scene; vectors are float tuples, arc directions and axes, pivot axes
+        and joint axes are normalised, mesh paths are resolved, unnamed joints are called
+        ``"<parent>-<child>"``.
 
     Raises:
-        SceneError: naming the table, the beam (or the entry's index) and the key at fault.
+        SceneError: naming the table, the beam or joint (or the entry's index) and the key at
+            fault; or, once all tables are parsed, the joints and beams that make the scene
+            unsolvable: a beam that is the child of two joints, joints forming a cycle, or a
+            group of beams (linked through joints) without any support. Whether a parent's
+            end and its child's start coincide is checked with the reference curves, later.
 
     """
     if not isinstance(data, Mapping):
@@ -599,13 +796,29 @@ def parse_scene(
         _parse_load(table, f"{source}: [[load]] #{i}", beams)
         for i, table in enumerate(_tables(data, "load", source), start=1)
     )
-    return Scene(
+
+    joints: dict[str, Joint] = {}
+    for i, table in enumerate(_tables(data, "joint", source), start=1):
+        name = table.get("name")
+        label = (
+            f"[[joint]] {name!r}" if isinstance(name, str) and name.strip() else f"[[joint]] #{i}"
+        )
+        joint = _parse_joint(table, f"{source}: {label}", beams)
+        if joint.name in joints:
+            default = "" if "name" in table else " (the default name; give a 'name')"
+            _fail(f"{source}: [[joint]] #{i}", f"duplicate joint name {joint.name!r}{default}")
+        joints[joint.name] = joint
+
+    scene = Scene(
         beams=tuple(beams.values()),
         supports=tuple(supports.values()),
         loads=loads,
+        joints=tuple(joints.values()),
         solver=solver,
         source=source,
     )
+    check_scene(scene)
+    return scene
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -20,6 +20,8 @@ from petsc4py import PETSc
 
 import dolfinx.fem
 import dolfinx.fem.petsc
+import numpy as np
+import numpy.typing as npt
 
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import Scene
@@ -92,11 +94,16 @@ class Solver:
         self.problem = problem
         opts = problem.scene.solver
         t0 = time.perf_counter()
-        F = problem.residual()
-        J = problem.jacobian(F)
+        F: Any = problem.residual()
+        J: Any = problem.jacobian(F)
         jit = jit_options()
-        self.F = dolfinx.fem.form(F, jit_options=jit)
-        self.J = dolfinx.fem.form(J, jit_options=jit)
+        maps = problem.entity_maps
+        unknowns: Any = problem.unknowns
+        kind: str | None = "mpi"
+        if len(F) == 1:  # a single block: plain forms, no block layout
+            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], None
+        self.F = dolfinx.fem.form(F, jit_options=jit, entity_maps=maps)
+        self.J = dolfinx.fem.form(J, jit_options=jit, entity_maps=maps)
         t1 = time.perf_counter()
         options: dict[str, Any] = {
             "snes_type": "newtonls",
@@ -114,9 +121,10 @@ class Solver:
         self.prefix = f"fenicsbeam_{next(_counter)}_"
         self._nlp = dolfinx.fem.petsc.NonlinearProblem(
             self.F,
-            problem.w,
+            unknowns,
             J=self.J,
             bcs=problem.bcs,
+            kind=kind,
             petsc_options_prefix=self.prefix,
             petsc_options=options,
         )
@@ -135,15 +143,13 @@ class Solver:
         problem = self.problem
         problem.set_load_factor(1.0)
         x, b = self._nlp.x, self._nlp.b
-        dolfinx.fem.petsc.assign(problem.w, x)
+        dolfinx.fem.petsc.assign(self._nlp.u, x)
         self.snes.computeFunction(x, b)
         problem.set_load_factor(0.0)
         scale = float(b.norm())  # type: ignore[arg-type]
         return scale if scale > 0 else 1.0
 
-    def _converged(
-        self, snes: PETSc.SNES, it: int, norms: tuple[float, float, float]
-    ) -> int:
+    def _converged(self, snes: PETSc.SNES, it: int, norms: tuple[float, float, float]) -> int:
         """Residual below ``rtol`` of the load's, or a Newton step below ``stol`` of x.
 
         The residual has a round-off floor that grows with EA/h; below it the Newton step
@@ -192,12 +198,12 @@ class Solver:
             The report; on failure the unknowns hold the last converged step.
         """
         opts = self.problem.scene.solver
-        x = self.problem.w.x.array
+        state = _State(self.problem.unknowns)
         t0 = time.perf_counter()
         report = SolveReport(converged=False, load_factor=0.0, timings=dict(self.timings))
         increment = 1.0 / opts.steps
         cuts = 0
-        current, previous = x.copy(), None
+        current, previous = state.get(), None
         previous_factor = 0.0
         while report.load_factor < 1.0:
             target = min(1.0, report.load_factor + increment)
@@ -206,16 +212,16 @@ class Solver:
             ok = False
             if previous is not None:
                 ratio = (target - report.load_factor) / (report.load_factor - previous_factor)
-                x[:] = current + ratio * (current - previous)
+                state.set(current + ratio * (current - previous))
                 ok, its, residual, why = self._try(target)
                 report.failed_iterations += 0 if ok else its
             if not ok:
-                x[:] = current
+                state.set(current)
                 ok, its, residual, why = self._try(target)
             if ok:
                 step = LoadStep(target, its, residual)
                 report.steps.append(step)
-                previous, current = current, x.copy()
+                previous, current = current, state.get()
                 previous_factor, report.load_factor = report.load_factor, target
                 cuts = 0
                 increment = min(2 * increment, 1.0 / opts.steps)
@@ -223,7 +229,7 @@ class Solver:
                     on_step(step)
                 continue
             report.failed_iterations += its
-            x[:] = current
+            state.set(current)
             cuts += 1
             if cuts > opts.max_cuts:
                 report.message = (
@@ -237,6 +243,21 @@ class Solver:
         report.converged = report.load_factor == 1.0
         report.timings["solve"] = time.perf_counter() - t0
         return report
+
+
+class _State:
+    """All unknown arrays (owned and ghost values) as one vector, to save and restore."""
+
+    def __init__(self, functions: list[dolfinx.fem.Function]):
+        self.arrays = [f.x.array for f in functions]
+        self.split = np.cumsum([len(a) for a in self.arrays])[:-1]
+
+    def get(self) -> npt.NDArray[np.float64]:
+        return np.concatenate(self.arrays)
+
+    def set(self, values: npt.NDArray[np.float64]) -> None:
+        for a, v in zip(self.arrays, np.split(values, self.split), strict=True):
+            a[:] = v
 
 
 def solve(

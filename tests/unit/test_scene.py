@@ -9,6 +9,7 @@ import pytest
 
 from fenicsbeam.scene import (
     Arc,
+    Joint,
     Load,
     Scene,
     SceneError,
@@ -54,6 +55,38 @@ RING = "direction = [3, 0, 0], axis = [0, 0, -2]"
 SUPPORT = '[[support]]\nbeam = "arm"\nat = "start"\nkind = "clamp"\n'
 PIVOT = '[[support]]\nbeam = "arm"\nat = "end"\nkind = "pivot"\naxis = [0, 0, 2]\n'
 LOAD = '[[load]]\nbeam = "arm"\nat = "end"\n'
+CLAMP_B = {"beam": "b", "at": "start", "kind": "clamp"}
+
+
+def beams(*names: str) -> str:
+    """Return straight ``[[beam]]`` tables, one after the other along x (a chain's geometry)."""
+    return "".join(
+        beam(name=f'"{n}"', start=f"[{i}, 0, 0]", end=f"[{i + 1}, 0, 0]")
+        for i, n in enumerate(names)
+    )
+
+
+def clamp(name: str, at: str = "start") -> str:
+    """Return a ``[[support]]`` clamping beam ``name`` at ``at``."""
+    return f'[[support]]\nbeam = "{name}"\nat = "{at}"\nkind = "clamp"\n'
+
+
+def joint(parent: str | None = "a", child: str | None = "b", **keys: str | None) -> str:
+    """Return a ``[[joint]]`` table (revolute about z unless ``keys`` says otherwise).
+
+    ``keys`` maps TOML keys to value text; a value ``None`` drops the key.
+    """
+    table = {"kind": '"revolute"', "axis": "[0, 0, 1]"} | keys
+    if parent is not None:
+        table["parent"] = f'"{parent}"'
+    if child is not None:
+        table["child"] = f'"{child}"'
+    return "[[joint]]\n" + "".join(f"{k} = {v}\n" for k, v in table.items() if v is not None)
+
+
+# Two beams a -> b, a clamped at its start: add one joint.
+CHAIN = beams("a", "b") + clamp("a")
+J = r"scene\.toml: \[\[joint\]\] "
 
 
 def test_round_trip_direct_stiffness(tmp_path: Path) -> None:
@@ -119,10 +152,12 @@ def test_defaults() -> None:
         {
             "beam": [
                 {"name": "b", "elements": 1, "end": [0, 0, 1], "EA": 1, "GA": 1, "GJ": 1, "EI": 1}
-            ]
+            ],
+            "support": [{"beam": "b", "at": "start", "kind": "clamp"}],
         }
     )
-    assert scene == Scene(beams=scene.beams)
+    assert scene == Scene(beams=scene.beams, supports=(Support("b", "start", "clamp"),))
+    assert scene.loads == () and scene.joints == ()
     assert scene.solver == SolverOptions()
     assert scene.source == "<scene>"
     assert scene.beams[0].force_per_length == (0.0, 0.0, 0.0)
@@ -130,7 +165,7 @@ def test_defaults() -> None:
 
 def test_rectangle_section(tmp_path: Path) -> None:
     scene = load_scene(
-        write(tmp_path, material_beam('{shape = "rectangle", width = 2, height = 1}'))
+        write(tmp_path, material_beam('{shape = "rectangle", width = 2, height = 1}') + SUPPORT)
     )
     # E = 1000, G = 400, A = 2, I1 = 2 * 1 / 12, I2 = 1 * 8 / 12, shear factor 5/6,
     # J (Roark, a = 1, b = 0.5) = 0.125 * (16/3 - 3.36 * 0.5 * (1 - 0.0625 / 12)) = 0.45776041...
@@ -152,7 +187,7 @@ def test_rectangle_torsion_is_symmetric_and_matches_square() -> None:
             "G": 1.0,
             "section": {"shape": "rectangle", "width": width, "height": height},
         }
-        return parse_scene({"beam": [data]}).beams[0].section.GJ
+        return parse_scene({"beam": [data], "support": [CLAMP_B]}).beams[0].section.GJ
 
     assert torsion(2, 1) == pytest.approx(torsion(1, 2))
     assert torsion(1, 1) == pytest.approx(0.1408, rel=1e-3)  # exact 0.1406
@@ -160,7 +195,10 @@ def test_rectangle_torsion_is_symmetric_and_matches_square() -> None:
 
 def test_circle_section(tmp_path: Path) -> None:
     scene = load_scene(
-        write(tmp_path, material_beam('{shape = "circle", radius = 2}', E="100", G=None, nu="0.25"))
+        write(
+            tmp_path,
+            material_beam('{shape = "circle", radius = 2}', E="100", G=None, nu="0.25") + SUPPORT,
+        )
     )
     # G = 100 / 2.5 = 40, A = 4 pi, I = 4 pi, J = 8 pi, shear factor 9/10
     section = scene.beams[0].section
@@ -178,14 +216,14 @@ def test_circle_section(tmp_path: Path) -> None:
 
 def test_tube_section_and_shear_factor(tmp_path: Path) -> None:
     section_text = '{shape = "tube", outer_radius = 2, inner_radius = 1}'
-    scene = load_scene(write(tmp_path, material_beam(section_text, E="10", G="4")))
+    scene = load_scene(write(tmp_path, material_beam(section_text, E="10", G="4") + SUPPORT))
     # A = 3 pi, I = 15 pi / 4, J = 15 pi / 2, shear factor 1/2
     section = scene.beams[0].section
     assert section.EA == pytest.approx(30 * math.pi)
     assert section.GA1 == section.GA2 == pytest.approx(6 * math.pi)
     assert section.EI1 == section.EI2 == pytest.approx(37.5 * math.pi)
     assert section.GJ == pytest.approx(30 * math.pi)
-    scene = load_scene(write(tmp_path, material_beam(section_text, shear_factor="0.25")))
+    scene = load_scene(write(tmp_path, material_beam(section_text, shear_factor="0.25") + SUPPORT))
     assert scene.beams[0].section.GA1 == pytest.approx(0.25 * 400 * 3 * math.pi)
 
 
@@ -198,6 +236,7 @@ def test_mesh_path_relative_to_scene_then_cwd(
     monkeypatch.chdir(tmp_path)
     text = beam(drop=("end",), mesh='"meshes/helix.msh"')
     text += beam(drop=("end",), name='"b"', mesh='"other.msh"')
+    text += SUPPORT + SUPPORT.replace('"arm"', '"b"')
     scene = load_scene(write(tmp_path / "scenes", text))
     assert scene.beams[0].mesh == (tmp_path / "scenes" / "meshes" / "helix.msh").resolve()
     assert scene.beams[1].mesh == (tmp_path / "other.msh").resolve()
@@ -233,7 +272,11 @@ RECT = '{shape = "rectangle", width = 2, height = 1}'
 
 ERRORS = [
     # top level
-    pytest.param("[joint]\n" + beam(), P + r"unknown table 'joint'", id="unknown-table"),
+    pytest.param(
+        "[contact]\n" + beam(),
+        P + r"unknown table 'contact' \(allowed: solver, beam, support, load, joint\)",
+        id="unknown-table",
+    ),
     pytest.param("", P + r"a scene needs at least one \[\[beam\]\]", id="no-beam"),
     pytest.param(
         "[beam]\nname = 'arm'\n", P + r"'beam' must be an array of tables", id="beam-table"
@@ -523,6 +566,204 @@ ERRORS = [
         r"'at' must be a string, got integer",
         id="load-at-type",
     ),
+    # [[joint]] tables
+    pytest.param(
+        "[joint]\nkind = 'rigid'\n" + CHAIN,
+        P + r"'joint' must be an array of tables \[\[joint\]\]",
+        id="joint-type",
+    ),
+    pytest.param(
+        CHAIN + joint(name='"elbow"', gap="1"),
+        J + r"'elbow': unknown key 'gap' \(allowed: axial_stiffness, axis, axis_frame, child, "
+        r"kind, law, max_slide, name, parent, rotational_stiffness, stiffness\)",
+        id="joint-key",
+    ),
+    pytest.param(
+        CHAIN + joint(kind=None), J + r"#1: missing required key 'kind'", id="joint-no-kind"
+    ),
+    pytest.param(
+        CHAIN + joint(parent=None, child=None),
+        J + r"#1: missing required keys 'parent', 'child'",
+        id="joint-no-beams",
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"hinge"'),
+        J + r"#1: 'kind' must be one of 'revolute', 'prismatic', 'cylindrical', 'rigid', "
+        r"'spherical', got 'hinge'",
+        id="joint-kind",
+    ),
+    pytest.param(
+        CHAIN + joint(parent="c"),
+        J + r"#1: 'parent' 'c' is not defined \(beams: 'a', 'b'\)",
+        id="joint-parent",
+    ),
+    pytest.param(
+        CHAIN + joint(child="c", name='"knee"'),
+        J + r"'knee': 'child' 'c' is not defined \(beams: 'a', 'b'\)",
+        id="joint-child",
+    ),
+    pytest.param(
+        CHAIN + joint(child="a"),
+        J + r"#1: 'parent' and 'child' are the same beam 'a'",
+        id="joint-self",
+    ),
+    pytest.param(
+        CHAIN + joint().replace('"a"', "3"),
+        J + r"#1: 'parent' must be a string, got integer",
+        id="j-parent",
+    ),
+    pytest.param(CHAIN + joint(name='" "'), J + r"#1: 'name' must not be empty", id="joint-name"),
+    *(
+        pytest.param(
+            CHAIN + joint(kind=f'"{kind}"', axis=None),
+            J + r"#1: missing required key 'axis'",
+            id=f"{kind}-no-axis",
+        )
+        for kind in ("revolute", "prismatic", "cylindrical")
+    ),
+    *(
+        pytest.param(
+            CHAIN + joint(kind=f'"{kind}"'),
+            J + rf"#1: 'axis' is not allowed for a {kind} joint \(revolute, prismatic, "
+            r"cylindrical only\)",
+            id=f"{kind}-axis",
+        )
+        for kind in ("rigid", "spherical")
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"rigid"', axis=None, stiffness="1"),
+        J + r"#1: 'stiffness' is not allowed for a rigid joint \(revolute, prismatic, spherical "
+        r"only\)",
+        id="rigid-stiffness",
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"cylindrical"', stiffness="1"),
+        J + r"#1: 'stiffness' is not allowed for a cylindrical joint \(revolute, prismatic, "
+        r"spherical only; use 'rotational_stiffness' and 'axial_stiffness'\)",
+        id="cylindrical-stiffness",
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"prismatic"', law='"sine"'),
+        J + r"#1: 'law' is not allowed for a prismatic joint \(revolute, cylindrical only\)",
+        id="prismatic-law",
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"spherical"', axis=None, law='"linear"'),
+        r"'law' is not allowed for a spherical joint",
+        id="spherical-law",
+    ),
+    *(
+        pytest.param(
+            CHAIN + joint(**{key: "1"}),
+            J + rf"#1: '{key}' is not allowed for a revolute joint \({kinds} only\)",
+            id=f"revolute-{key}",
+        )
+        for key, kinds in (
+            ("rotational_stiffness", "cylindrical"),
+            ("axial_stiffness", "cylindrical"),
+            ("axis_frame", "prismatic, cylindrical"),
+            ("max_slide", "prismatic, cylindrical"),
+        )
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"prismatic"', rotational_stiffness="1"),
+        r"'rotational_stiffness' is not allowed for a prismatic joint \(cylindrical only\)",
+        id="prismatic-rotational",
+    ),
+    pytest.param(
+        CHAIN + joint(axis="[0, 0, 0]"), J + r"#1: 'axis' must be non-zero", id="joint-axis-zero"
+    ),
+    pytest.param(
+        CHAIN + joint(axis="[0, 1]"),
+        J + r"#1: 'axis' must be a list of 3 numbers, got 2 entries",
+        id="joint-axis-length",
+    ),
+    pytest.param(
+        CHAIN + joint(stiffness="-1"), J + r"#1: 'stiffness' must be >= 0, got -1", id="j-stiff"
+    ),
+    *(
+        pytest.param(
+            CHAIN + joint(kind='"cylindrical"', **{key: "-2"}),
+            J + rf"#1: '{key}' must be >= 0, got -2",
+            id=f"joint-{key}",
+        )
+        for key in ("rotational_stiffness", "axial_stiffness")
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"prismatic"', max_slide="0"),
+        J + r"#1: 'max_slide' must be > 0, got 0",
+        id="max-slide",
+    ),
+    pytest.param(
+        CHAIN + joint(law='"cosine"'),
+        J + r"#1: 'law' must be one of 'sine', 'linear', got 'cosine'",
+        id="joint-law",
+    ),
+    pytest.param(
+        CHAIN + joint(kind='"cylindrical"', axis_frame='"child"'),
+        J + r"#1: 'axis_frame' must be one of 'parent', 'global', got 'child'",
+        id="axis-frame",
+    ),
+    # joints, scene level
+    pytest.param(
+        beams("a", "b", "c") + clamp("a") + joint(name='"j"') + joint("b", "c", name='"j"'),
+        J + r"#2: duplicate joint name 'j'$",
+        id="joint-duplicate",
+    ),
+    pytest.param(
+        beams("a", "b", "c") + clamp("a") + joint("a", "b", name='"a-c"') + joint("a", "c"),
+        J + r"#2: duplicate joint name 'a-c' \(the default name; give a 'name'\)",
+        id="joint-duplicate-default",
+    ),
+    pytest.param(
+        beams("a", "b", "c")
+        + clamp("a")
+        + joint("a", "c", name='"j1"')
+        + joint("b", "c", name='"j2"'),
+        J + r"'j2': beam 'c' is already the child of joint 'j1' \(a beam's start can be joined "
+        r"to only one parent\)",
+        id="two-parents",
+    ),
+    pytest.param(
+        beams("a", "b", "c") + clamp("a") + joint("a", "c") + joint("a", "c", name='"again"'),
+        J + r"'again': beam 'c' is already the child of joint 'a-c'",
+        id="joined-twice",
+    ),
+    pytest.param(
+        beams("a", "b") + clamp("a") + joint("a", "b") + joint("b", "a"),
+        P + r"joints form a cycle: a -> b -> a \(joints 'a-b', 'b-a'\)",
+        id="cycle-2",
+    ),
+    pytest.param(
+        beams("a", "b", "c", "d")
+        + clamp("a")
+        + joint("d", "b")
+        + joint("c", "d")
+        + joint("b", "c")
+        + joint("a", "c", name='"x"'),  # rejected first: c is already the child of b
+        J + r"'x': beam 'c' is already the child of joint 'b-c'",
+        id="cycle-and-two-parents",
+    ),
+    pytest.param(
+        beams("a", "b", "c", "d")
+        + clamp("a")
+        + joint("d", "b")
+        + joint("c", "d")
+        + joint("b", "c"),
+        P + r"joints form a cycle: b -> c -> d -> b \(joints 'b-c', 'c-d', 'd-b'\)",
+        id="cycle-3",
+    ),
+    pytest.param(
+        beams("a", "b", "c") + clamp("c") + joint("a", "b"),
+        P + r"beams 'a', 'b' have no support: they would move as a rigid body$",
+        id="chain-no-support",
+    ),
+    pytest.param(
+        beams("a", "b", "free") + clamp("a") + joint(),
+        P + r"beam 'free' has no support: it would move as a rigid body$",
+        id="free-beam",
+    ),
+    pytest.param(beam(), P + r"beam 'arm' has no support", id="no-support"),
 ]
 
 
@@ -536,10 +777,168 @@ def test_errors(tmp_path: Path, text: str, match: str) -> None:
 
 def test_parse_scene_rejects_python_values() -> None:
     data = {"name": "b", "elements": 2, "end": (1, 0, 0), "EA": 1, "GA": 1, "GJ": 1, "EI": 1}
-    assert parse_scene({"beam": [data]}).beams[0].end == (1.0, 0.0, 0.0)
+    assert parse_scene({"beam": [data], "support": [CLAMP_B]}).beams[0].end == (1.0, 0.0, 0.0)
     with pytest.raises(SceneError, match=r"'EA' must be finite"):
         parse_scene({"beam": [data | {"EA": 10**400}]})
     with pytest.raises(SceneError, match=r"'EA' must be finite"):
         parse_scene({"beam": [data | {"EA": float("nan")}]})
     with pytest.raises(SceneError, match=r"'elements' must be an integer, got boolean"):
         parse_scene({"beam": [data | {"elements": True}]})
+
+
+# A joint of each kind between a (clamped at its start) and b: keys -> expected joint.
+JOINTS = [
+    pytest.param(
+        {"name": '"elbow"', "stiffness": "2", "law": '"linear"', "axis": "[0, 0, 2]"},
+        Joint("elbow", "revolute", "a", "b", axis=(0, 0, 1.0), stiffness=2.0, law="linear"),
+        id="revolute",
+    ),
+    pytest.param(
+        {"axis": "[0, 3, -4]"},
+        Joint("a-b", "revolute", "a", "b", axis=(0, 0.6, -0.8)),
+        id="revolute-defaults",
+    ),
+    pytest.param(
+        {
+            "kind": '"prismatic"',
+            "axis": "[-2, 0, 0]",
+            "stiffness": "1.5",
+            "axis_frame": '"global"',
+            "max_slide": "0.25",
+        },
+        Joint(
+            "a-b",
+            "prismatic",
+            "a",
+            "b",
+            axis=(-1.0, 0, 0),
+            stiffness=1.5,
+            axis_frame="global",
+            max_slide=0.25,
+        ),
+        id="prismatic",
+    ),
+    pytest.param(
+        {"kind": '"prismatic"', "axis": "[1, 0, 0]", "stiffness": "0"},
+        Joint("a-b", "prismatic", "a", "b", axis=(1.0, 0, 0)),
+        id="prismatic-defaults",
+    ),
+    pytest.param(
+        {
+            "name": '"sleeve"',
+            "kind": '"cylindrical"',
+            "axis": "[0, 0, 5]",
+            "law": '"linear"',
+            "rotational_stiffness": "3",
+            "axial_stiffness": "4",
+            "axis_frame": '"parent"',
+            "max_slide": "2",
+        },
+        Joint(
+            "sleeve",
+            "cylindrical",
+            "a",
+            "b",
+            axis=(0, 0, 1.0),
+            law="linear",
+            rotational_stiffness=3.0,
+            axial_stiffness=4.0,
+            max_slide=2.0,
+        ),
+        id="cylindrical",
+    ),
+    pytest.param(
+        {"kind": '"cylindrical"', "axis": "[1, 1, 0]"},
+        Joint("a-b", "cylindrical", "a", "b", axis=(math.sqrt(0.5), math.sqrt(0.5), 0)),
+        id="cylindrical-defaults",
+    ),
+    pytest.param(
+        {"kind": '"rigid"', "axis": None, "name": '"weld"'},
+        Joint("weld", "rigid", "a", "b"),
+        id="rigid",
+    ),
+    pytest.param(
+        {"kind": '"spherical"', "axis": None, "stiffness": "7"},
+        Joint("a-b", "spherical", "a", "b", stiffness=7.0),
+        id="spherical",
+    ),
+    pytest.param(
+        {"kind": '"spherical"', "axis": None},
+        Joint("a-b", "spherical", "a", "b"),
+        id="spherical-defaults",
+    ),
+]
+
+
+@pytest.mark.parametrize(("keys", "expected"), JOINTS)
+def test_joint_of_each_kind(tmp_path: Path, keys: dict[str, str | None], expected: Joint) -> None:
+    scene = load_scene(write(tmp_path, CHAIN + joint(**keys)))
+    (parsed,) = scene.joints
+    assert parsed.axis == pytest.approx(expected.axis)
+    assert parsed == Joint(**(vars(expected) | {"axis": parsed.axis}))
+    if parsed.axis is not None:
+        assert math.fsum(x * x for x in parsed.axis) == pytest.approx(1.0)
+    numbers = (parsed.stiffness, parsed.rotational_stiffness, parsed.axial_stiffness)
+    assert all(type(x) is float for x in (*(parsed.axis or ()), *numbers))
+    assert parsed.max_slide is None or type(parsed.max_slide) is float
+    assert [b.name for b in scene.beams] == ["a", "b"]
+
+
+def test_joint_chain_keeps_order_and_defaults(tmp_path: Path) -> None:
+    text = (
+        beams("a", "b", "c")
+        + clamp("a")
+        + LOAD.replace('"arm"', '"c"')
+        + joint("b", "c", kind='"rigid"', axis=None)
+        + joint(name='"shoulder"')
+    )
+    scene = load_scene(write(tmp_path, text))
+    assert scene.joints == (
+        Joint("b-c", "rigid", "b", "c"),
+        Joint("shoulder", "revolute", "a", "b", axis=(0, 0, 1.0)),
+    )
+    assert scene.joints[1].law == "sine" and scene.joints[1].axis_frame == "parent"
+    assert scene.joints[1].stiffness == 0.0 and scene.joints[1].max_slide is None
+
+
+def test_joint_tree_and_supports_at_joined_ends(tmp_path: Path) -> None:
+    # Two children at a's end; supports at a joined end are allowed: at the end of the
+    # parent a, at the start of the child c; d -> e is a second, separately supported tree.
+    text = (
+        beams("a", "b", "c", "d", "e")
+        + clamp("a", "end")
+        + clamp("c", "start")
+        + clamp("e", "end")
+        + joint("a", "b")
+        + joint("a", "c", kind='"spherical"', axis=None)
+        + joint("b", "d", name="'hidden'", kind='"rigid"', axis=None)
+        + joint("d", "e", kind='"prismatic"')
+    )
+    scene = load_scene(write(tmp_path, text))
+    assert [(j.name, j.parent, j.child) for j in scene.joints] == [
+        ("a-b", "a", "b"),
+        ("a-c", "a", "c"),
+        ("hidden", "b", "d"),
+        ("d-e", "d", "e"),
+    ]
+    assert len(scene.supports) == 3
+
+
+def test_separate_supported_components(tmp_path: Path) -> None:
+    text = beams("a", "b", "c") + clamp("a") + clamp("c", "end") + joint()
+    scene = load_scene(write(tmp_path, text))
+    assert [j.name for j in scene.joints] == ["a-b"]
+
+
+def test_joint_errors_in_parse_scene() -> None:
+    data = {"name": "a", "elements": 1, "end": [1, 0, 0], "EA": 1, "GA": 1, "GJ": 1, "EI": 1}
+    scene = {
+        "beam": [data, data | {"name": "b", "start": [1, 0, 0], "end": [2, 0, 0]}],
+        "support": [{"beam": "a", "at": "start", "kind": "clamp"}],
+    }
+    rigid = {"kind": "rigid", "parent": "a", "child": "b"}
+    assert parse_scene(scene | {"joint": [rigid]}).joints == (Joint("a-b", "rigid", "a", "b"),)
+    with pytest.raises(SceneError, match=r"^s: \[\[joint\]\] #1: 'child' must be a string"):
+        parse_scene(scene | {"joint": [rigid | {"child": True}]}, source="s")
+    with pytest.raises(SceneError, match=r"^s: beams 'a', 'b' have no support"):
+        parse_scene(scene | {"support": [], "joint": [rigid]}, source="s")

@@ -21,8 +21,8 @@ def test_axial_foundation_added_in_ufl():
     EA, k, F = 10.0, 40.0, 1.0
 
     def foundation(problem):
-        stiffness = 0.5 * k * problem.u[0] ** 2
-        problem.add_energy(stiffness * problem.reference.jac * problem.dx)
+        for g in problem.groups:  # every group of beams
+            problem.add_energy(0.5 * k * g.u[0] ** 2 * problem.jac * g.dx)
 
     scene = cantilever(
         elements=16, degree=3, section=isotropic(EA=EA), force=(F, 0.0, 0.0), steps=1
@@ -49,11 +49,11 @@ def test_strain_energy_and_internal_moment_are_reachable():
     scene = cantilever(elements=16, degree=3, section=isotropic(), moment=(0.0, 0.0, M), steps=2)
     problem, report = solve(scene)
     assert report.converged
-    jac, dx = problem.reference.jac, problem.dx
-    energy = dolfinx.fem.form(problem.strain_energy_density * jac * dx)
+    (g,) = problem.groups
+    energy = dolfinx.fem.form(g.strain_energy_density * problem.jac * g.dx)
     total = MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(energy), op=MPI.SUM)
     assert abs(total - M**2 / 2) < 1e-9  # discretisation error O(h^6)
     moment_error = dolfinx.fem.form(
-        ufl.dot(problem.m - ufl.as_vector([0, 0, M]), problem.m - ufl.as_vector([0, 0, M])) * dx
+        ufl.dot(g.m - ufl.as_vector([0, 0, M]), g.m - ufl.as_vector([0, 0, M])) * g.dx
     )
     assert MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(moment_error), op=MPI.SUM) < 1e-12
