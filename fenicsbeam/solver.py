@@ -130,7 +130,9 @@ class Solver:
         )
         self.snes = self._nlp.solver
         self.force_scale = self._force_scale()
-        self.snes.setConvergenceTest(self._converged)  # type: ignore[arg-type]
+        # A closure, not a bound method: the SNES must not keep the solver alive.
+        test: Any = _convergence_test(opts.rtol * self.force_scale, opts.stol, opts.max_iterations)
+        self.snes.setConvergenceTest(test)
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
 
     def _force_scale(self) -> float:
@@ -148,25 +150,6 @@ class Solver:
         problem.set_load_factor(0.0)
         scale = float(b.norm())  # type: ignore[arg-type]
         return scale if scale > 0 else 1.0
-
-    def _converged(self, snes: PETSc.SNES, it: int, norms: tuple[float, float, float]) -> int:
-        """Residual below ``rtol`` of the load's, or a Newton step below ``stol`` of x.
-
-        The residual has a round-off floor that grows with EA/h; below it the Newton step
-        still shrinks to round-off, which the step test detects.
-        """
-        xnorm, step, fnorm = norms
-        opts = self.problem.scene.solver
-        reason: Any = PETSc.SNES.ConvergedReason
-        if not math.isfinite(fnorm):
-            return reason.DIVERGED_FNORM_NAN
-        if fnorm <= opts.rtol * self.force_scale:
-            return reason.CONVERGED_FNORM_ABS
-        if it > 0 and step <= opts.stol * xnorm:
-            return reason.CONVERGED_SNORM_RELATIVE
-        if it >= opts.max_iterations:
-            return reason.DIVERGED_MAX_IT
-        return reason.CONVERGED_ITERATING
 
     def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
         """One Newton solve at ``load_factor`` from the current state."""
@@ -243,6 +226,34 @@ class Solver:
         report.converged = report.load_factor == 1.0
         report.timings["solve"] = time.perf_counter() - t0
         return report
+
+
+def _convergence_test(
+    atol: float, stol: float, max_iterations: int
+) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:
+    """Residual below ``atol``, or a Newton step below ``stol`` of x.
+
+    ``atol`` is ``rtol`` times the residual of the full load in the reference configuration:
+    the same absolute accuracy at every load step (so the answer does not depend on the
+    steps) and no dependence on how good the predictor was. The residual has a round-off
+    floor that grows with EA/h; below it the Newton step still shrinks to round-off, which
+    the step test detects.
+    """
+    reason: Any = PETSc.SNES.ConvergedReason
+
+    def converged(snes: PETSc.SNES, it: int, norms: tuple[float, float, float]) -> int:
+        xnorm, step, fnorm = norms
+        if not math.isfinite(fnorm):
+            return reason.DIVERGED_FNORM_NAN
+        if fnorm <= atol:
+            return reason.CONVERGED_FNORM_ABS
+        if it > 0 and step <= stol * xnorm:
+            return reason.CONVERGED_SNORM_RELATIVE
+        if it >= max_iterations:
+            return reason.DIVERGED_MAX_IT
+        return reason.CONVERGED_ITERATING
+
+    return converged
 
 
 class _State:

@@ -46,3 +46,47 @@ def bend45(*, P: float, elements: int = 8, degree: int = 2, steps: int = 12) -> 
         loads=(Load("bend", "end", force=(0.0, 0.0, P)),),
         solver=SolverOptions(degree=degree, steps=steps),
     )
+
+
+def straight_chain(
+    *,
+    lengths: list[float],
+    elements: int,
+    section: Section,
+    kinds: list[str],
+    axis: Vector | None = (0.0, 0.0, 1.0),
+    stiffness: float = 0.0,
+    law: str = "sine",
+    force: Vector = (0.0, 0.0, 0.0),
+    moment: Vector = (0.0, 0.0, 0.0),
+    degree: int = 2,
+    steps: int = 5,
+    **joint_options,
+) -> Scene:
+    """Beams end to end along x from the origin, the first clamped, the last loaded at its end."""
+    from fenicsbeam.scene import Joint
+
+    x = [0.0]
+    for length in lengths:
+        x.append(x[-1] + length)
+    beams = tuple(
+        Beam(f"b{i}", elements, (x[i], 0.0, 0.0), section, end=(x[i + 1], 0.0, 0.0))
+        for i in range(len(lengths))
+    )
+    joints = []
+    for i, kind in enumerate(kinds):
+        options = dict(joint_options)
+        if kind in ("revolute", "prismatic", "cylindrical"):
+            options["axis"] = axis
+        if kind in ("revolute", "prismatic", "spherical"):
+            options["stiffness"] = stiffness
+        if kind in ("revolute", "cylindrical"):
+            options["law"] = law
+        joints.append(Joint(f"j{i}", kind, f"b{i}", f"b{i + 1}", **options))  # type: ignore[arg-type]
+    return Scene(
+        beams=beams,
+        joints=tuple(joints),
+        supports=(Support("b0", "start", "clamp"),),
+        loads=(Load(f"b{len(lengths) - 1}", "end", force=force, moment=moment),),
+        solver=SolverOptions(degree=degree, steps=steps),
+    )
