@@ -14,7 +14,9 @@ def summary(problem: BeamProblem, report: SolveReport) -> dict[str, Any]:
     """JSON summary of the current state (collective).
 
     ``beams.<name>.start`` and ``.end`` are current positions, ``.end_frame`` the current
-    directors at the end as rows ``[d1, d2, d3]``.
+    directors at the end as rows ``[d1, d2, d3]``; ``joints.<name>.angle`` (rad, about the
+    axis), ``.slide`` (length), ``.force`` and ``.moment`` (transmitted: the internal force
+    and moment at the child's start).
     """
     beams: dict[str, Any] = {}
     for b in problem.scene.beams:
@@ -24,6 +26,16 @@ def summary(problem: BeamProblem, report: SolveReport) -> dict[str, Any]:
             "start": start.tolist(),
             "end": end.tolist(),
             "end_frame": frame.T.tolist(),
+        }
+    joints: dict[str, Any] = {}
+    for j in problem.scene.joints:
+        state = problem.joint_state(j.name)
+        joints[j.name] = {
+            "kind": j.kind,
+            "angle": state.angle,
+            "slide": state.slide,
+            "force": state.force.tolist(),
+            "moment": state.moment.tolist(),
         }
     return {
         "converged": report.converged,
@@ -36,5 +48,6 @@ def summary(problem: BeamProblem, report: SolveReport) -> dict[str, Any]:
         ],
         "message": report.message,
         "beams": beams,
+        "joints": joints,
         "timings": report.timings,
     }

@@ -2,11 +2,12 @@
 
 import math
 
-import numpy as np
-import pytest
 from mpi4py import MPI
 
+import numpy as np
+import pytest
 from cases import isotropic
+
 from fenicsbeam.scene import Beam, Joint, Load, Scene, SolverOptions, Support
 from fenicsbeam.solver import solve
 

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from cases import isotropic, straight_chain
+
 from fenicsbeam.scene import Section
 from fenicsbeam.solver import solve
 
