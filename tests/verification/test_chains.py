@@ -20,9 +20,11 @@ def rotation(axis, angle) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
 
 
-def kinked_arm(R: np.ndarray = np.eye(3), comm=MPI.COMM_WORLD, elements: int = 6):
+def kinked_arm(R: np.ndarray | None = None, comm=MPI.COMM_WORLD, elements: int = 6):
     """An L-shaped planar arm: clamped link along x, revolute elbow (axis z), link along y,
     a rigid kink to a third link along x, tip force and moment in the x-y plane."""
+
+    R = np.eye(3) if R is None else R
 
     def p(x):
         return tuple(R @ np.asarray(x, dtype=float))
