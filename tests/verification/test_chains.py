@@ -115,13 +115,16 @@ def test_parallel_equals_serial_with_joints_on_partition_boundaries():
         Beam(f"b{i}", 3, (i / n, 0, 0), SECTION, end=((i + 1) / n, 0, 0)) for i in range(n)
     )
     kinds = ["revolute", "rigid", "spherical", "cylindrical", "prismatic", "revolute", "rigid"]
+    options = {
+        "revolute": {"axis": (0, 0.6, 0.8), "stiffness": 2.0},
+        "prismatic": {"axis": (0, 0.6, 0.8), "stiffness": 2.0},
+        "cylindrical": {"axis": (0, 0.6, 0.8), "rotational_stiffness": 1.0, "axial_stiffness": 5.0},
+        "spherical": {"stiffness": 2.0},
+        "rigid": {},
+    }
     joints = tuple(
-        Joint(f"j{i}", k, f"b{i}", f"b{i + 1}",
-              axis=(0, 0.6, 0.8) if k in ("revolute", "cylindrical", "prismatic") else None,
-              **({"stiffness": 2.0} if k in ("revolute", "spherical", "prismatic") else
-                 {"rotational_stiffness": 1.0, "axial_stiffness": 5.0} if k == "cylindrical" else {}))
-        for i, k in enumerate(kinds)
-    )  # fmt: skip
+        Joint(f"j{i}", k, f"b{i}", f"b{i + 1}", **options[k]) for i, k in enumerate(kinds)
+    )
     loads = (Load(f"b{n - 1}", "end", force=(0.2, 0.5, -0.4), moment=(0.1, 0.0, 0.2)),)
     scene = Scene(beams, (Support("b0", "start", "clamp"),), loads, joints, SolverOptions(2, 4))
     par, report = solve(scene, comm)
