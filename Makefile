@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 demo: $(STAMP)
-	$(PY) demos/demo_bend45.py
+	$(PY) demos/demo_report_chain.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fenicsbeam tests demos benchmarks meshes

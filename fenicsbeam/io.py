@@ -54,13 +54,20 @@ def plot_chain(problem: BeamProblem, path: str | Path, *, title: str = "") -> No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(6, 5))
-    ax = fig.add_subplot(projection="3d")
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    plan = fig.add_subplot(1, 2, 2)
+    points = np.vstack([np.vstack(v) for v in lines.values()])
+    # the second view looks along the global axis in which the chain is thinnest
+    thin = int(np.argmin(np.ptp(points, axis=0)))
+    i1, i2 = [i for i in range(3) if i != thin]
     for name, (x0, x) in lines.items():
         ax.plot(*x0.T, color="0.7", lw=1.5)
-        ax.plot(*x.T, lw=2.5, label=name)
-        ax.scatter(*x[-1], s=12)
-    points = np.vstack([np.vstack(v) for v in lines.values()])
+        (line,) = ax.plot(*x.T, lw=2.5, label=name)
+        ax.scatter(*x[-1], s=12, color=line.get_color())
+        plan.plot(x0[:, i1], x0[:, i2], color="0.7", lw=1.5)
+        plan.plot(x[:, i1], x[:, i2], lw=2.5, color=line.get_color())
+        plan.plot(x[[0, -1], i1], x[[0, -1], i2], "o", ms=4, color=line.get_color())
     centre = 0.5 * (points.max(axis=0) + points.min(axis=0))
     half = 0.5 * max(float(np.ptp(points, axis=0).max()), 1e-12)
     ax.set(
@@ -73,8 +80,13 @@ def plot_chain(problem: BeamProblem, path: str | Path, *, title: str = "") -> No
     )
     ax.set_box_aspect((1, 1, 1))
     ax.legend(loc="upper left")
+    plan.set_aspect("equal")
+    plan.set_xlabel("xyz"[i1])
+    plan.set_ylabel("xyz"[i2])
+    plan.set_title(f"view along {'xyz'[thin]} (reference in grey)", fontsize=9)
+    plan.grid(alpha=0.3)
     if title:
-        ax.set_title(title)
+        fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -133,6 +133,7 @@ class JointState:
         moment: internal moment at the joint (= m at the child's start), (3,).
         position_gap: constrained components of g_r (should vanish), (3,).
         rotation_gap: constrained components of g_theta (should vanish), (3,).
+        multipliers: the joint's six multipliers (position, then rotation constraints).
     """
 
     angle: float
@@ -141,6 +142,7 @@ class JointState:
     moment: npt.NDArray[np.float64]
     position_gap: npt.NDArray[np.float64]
     rotation_gap: npt.NDArray[np.float64]
+    multipliers: npt.NDArray[np.float64]
 
 
 class BeamProblem:
@@ -492,22 +494,52 @@ class BeamProblem:
         V = self.multipliers[slot].function_space.sub(component)
         return dolfinx.fem.locate_dofs_topological(V, 0, np.array(cells, dtype=np.int32))
 
+    def _inactive_multiplier_bc(self, slot: int, c: int) -> dolfinx.fem.DirichletBC:
+        """Multiplier component ``c`` held at zero where a joint lacks that constraint.
+
+        A kind's constraints are fixed, but the slide constraint of a joint with end stops is
+        on only while the stop is touched (``self.stops``). Collective.
+        """
+        inactive = []
+        for site in self.beam_mesh.joints:
+            kind = KINDS[self.scene.joints[site.joint].kind]
+            active = (kind.position + kind.rotation)[c] or (c == 2 and site.joint in self.stops)
+            if site.slot == slot and not active:
+                inactive.append(site.joint)
+        dofs = self._multiplier_dofs(slot, c, inactive)
+        space = self.multipliers[slot].function_space.sub(c)
+        return dolfinx.fem.dirichletbc(np.float64(0.0), dofs, space)
+
     def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
-        """Multipliers of the constraints a joint kind does not have are held at zero."""
-        bcs = []
-        for slot, lam in enumerate(self.multipliers):
+        """Multipliers of the constraints a joint does not have (now) are held at zero."""
+        self.stops: dict[int, float] = {}
+        self._multiplier_bc_index: dict[tuple[int, int], int] = {}
+        bcs: list[dolfinx.fem.DirichletBC] = []
+        for slot in range(len(self.multipliers)):
             for c in range(6):
-                inactive = []
-                for site in self.beam_mesh.joints:
-                    kind = KINDS[self.scene.joints[site.joint].kind]
-                    active = (kind.position + kind.rotation)[c]
-                    if site.slot == slot and not active:
-                        inactive.append(site.joint)
-                dofs = self._multiplier_dofs(slot, c, inactive)
-                bcs.append(
-                    dolfinx.fem.dirichletbc(np.float64(0.0), dofs, lam.function_space.sub(c))
-                )
+                self._multiplier_bc_index[(slot, c)] = len(self.bcs) + len(bcs)
+                bcs.append(self._inactive_multiplier_bc(slot, c))
         return bcs
+
+    def set_stop(self, joint: int, offset: float | None) -> None:
+        """Touch an end stop (slide held at ``offset``) or release it (``None``). Collective.
+
+        MODEL.md eq. (33): the slide of a prismatic or cylindrical joint is bounded.
+        """
+        site = self.beam_mesh.joints[joint]
+        if offset is None:
+            self.stops.pop(joint, None)
+        else:
+            self.stops[joint] = offset
+        if site.vertex >= 0:
+            f = self._slot_data[site.slot]["offset"]
+            cell = self._slot_cell(site.slot, site.vertex)
+            f.x.array[3 * f.function_space.dofmap.list[cell, 0] + 2] = offset or 0.0
+            lam = self.multipliers[site.slot]
+            if offset is None:  # a released stop carries no force
+                lam.x.array[6 * lam.function_space.dofmap.list[cell, 0] + 2] = 0.0
+        i = self._multiplier_bc_index[(site.slot, 2)]
+        self.bcs[i] = self._inactive_multiplier_bc(site.slot, 2)  # in place: SNES holds the list
 
     # -- the public forms -------------------------------------------------------------------
     @property
@@ -597,15 +629,18 @@ class BeamProblem:
         i = names.index(name)
         site = self.beam_mesh.joints[i]
         joint = self.scene.joints[i]
-        data = np.zeros(2 + 3 * 4)
+        data = np.zeros(2 + 3 * 4 + 6)
         if site.owned:
             data = self._local_joint_state(i)
         data = self.beam_mesh.comm.allreduce(data, op=MPI.SUM)
         kind = KINDS[joint.kind]
         mask = np.array(kind.position + kind.rotation, dtype=float)
+        if i in self.stops:
+            mask[2] = 1.0
         return JointState(
             angle=float(data[0]), slide=float(data[1]), force=data[2:5], moment=data[5:8],
             position_gap=data[8:11] * mask[:3], rotation_gap=data[11:14] * mask[3:],
+            multipliers=data[14:20],
         )  # fmt: skip
 
     def _local_joint_state(self, i: int) -> npt.NDArray[np.float64]:
@@ -648,18 +683,22 @@ class BeamProblem:
             moment += springs["revolute_linear"] * angle * (Rp @ a)
         if "spherical" in springs and np.linalg.norm(v) > 0:
             moment += springs["spherical"] * np.sin(angle) * (Rp @ (v / np.linalg.norm(v)))
-        g_r = S.T @ gap
+        g_r = S.T @ gap - np.array([0.0, 0.0, self.stops.get(i, 0.0)])
         g_t = hinge.T @ v
-        return np.concatenate([[angle, slide], force, moment, g_r, g_t])
+        return np.concatenate([[angle, slide], force, moment, g_r, g_t, lam])
 
-    def _joint_multipliers(self, i: int) -> npt.NDArray[np.float64]:
-        site = self.beam_mesh.joints[i]
-        point_mesh, pmap = self.beam_mesh.slot_meshes[site.slot]
+    def _slot_cell(self, slot: int, vertex: int) -> int:
+        """Cell of the point submesh of ``slot`` at a local parent vertex."""
+        point_mesh, pmap = self.beam_mesh.slot_meshes[slot]
         ncells = point_mesh.topology.index_map(0)
         vertices = pmap.sub_topology_to_topology(
             np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
         )
-        cell = int(np.flatnonzero(vertices == site.vertex)[0])
+        return int(np.flatnonzero(vertices == vertex)[0])
+
+    def _joint_multipliers(self, i: int) -> npt.NDArray[np.float64]:
+        site = self.beam_mesh.joints[i]
+        cell = self._slot_cell(site.slot, site.vertex)
         lam = self.multipliers[site.slot]
         dof = lam.function_space.dofmap.list[cell, 0]
         return lam.x.array[6 * dof : 6 * dof + 6].copy()

@@ -23,6 +23,7 @@ import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
 
+from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import Scene
 
@@ -167,6 +168,24 @@ class Solver:
             _REASONS.get(reason, str(reason)),
         )
 
+    def _update_stops(self) -> bool:
+        """Touch the end stops that the slide passed, release those that would pull."""
+        problem = self.problem
+        changed = False
+        for i, joint in enumerate(problem.scene.joints):
+            limit = KINDS[joint.kind].max_slide(joint)
+            if limit is None:
+                continue
+            state = problem.joint_state(joint.name)
+            if i in problem.stops:
+                if state.multipliers[2] * problem.stops[i] < 0:  # the stop would pull
+                    problem.set_stop(i, None)
+                    changed = True
+            elif abs(state.slide) > limit * (1 + 1e-12):
+                problem.set_stop(i, math.copysign(limit, state.slide))
+                changed = True
+        return changed
+
     def solve(self, on_step: Callable[[LoadStep], None] | None = None) -> SolveReport:
         """Apply the load in ``steps`` equal increments, halving an increment that fails.
 
@@ -201,6 +220,11 @@ class Solver:
             if not ok:
                 state.set(current)
                 ok, its, residual, why = self._try(target)
+            for _ in range(8):  # end stops touched or released: solve the same load again
+                if not ok or not self._update_stops():
+                    break
+                ok, more, residual, why = self._try(target)
+                its += more
             if ok:
                 step = LoadStep(target, its, residual)
                 report.steps.append(step)

@@ -201,3 +201,22 @@ def test_reactions_are_the_resultants_beyond_the_joint(kind):
     joint, _ = problem.end_state("b1", "start")
     assert np.allclose(state.force, F, atol=1e-10)
     assert np.allclose(state.moment, np.cross(tip - joint, F) + M, atol=1e-10)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_prismatic_end_stops(sign):
+    """Beyond the stop the slide stays at max_slide and the stop takes F - kappa max_slide;
+    below it the stop is released."""
+    kappa, limit = 10.0, 0.1
+    for F, expected in ((2.0, limit), (0.5, 0.05)):
+        scene = straight_chain(
+            lengths=[1.0, 1.0], elements=2, section=isotropic(EA=1e6), kinds=["prismatic"],
+            axis=(1.0, 0.0, 0.0), stiffness=kappa, force=(sign * F, 0.0, 0.0), max_slide=limit,
+        )
+        problem, report = solve(scene)
+        assert report.converged, report.message
+        check_constraints(problem)
+        state = problem.joint_state("j0")
+        assert abs(state.slide - sign * expected) < 1e-12
+        assert np.allclose(state.force, [sign * F, 0.0, 0.0], atol=1e-10)
