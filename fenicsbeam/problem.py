@@ -570,16 +570,39 @@ class BeamProblem:
         return forms
 
     def jacobian(self, F: list[ufl.Form]) -> list[list[ufl.Form | None]]:
-        """Exact (unsymmetric where moments are dead or follower) tangent, block by block."""
+        """Exact (unsymmetric where moments are dead or follower) tangent, block by block.
+
+        Which blocks are non-zero follows from the joints (a group with itself, two groups
+        sharing a joint, a group and the multipliers of its joints); with user-added
+        energies, which may couple anything, UFL decides (slower: it expands derivatives).
+        """
+        coupled = self._coupling() if not self._extra_energy else None
         blocks: list[list[ufl.Form | None]] = []
-        for Fi in F:
+        for i, Fi in enumerate(F):
             row: list[ufl.Form | None] = []
-            for f in self.unknowns:
+            for j, f in enumerate(self.unknowns):
+                if coupled is not None and (i, j) not in coupled:
+                    row.append(None)
+                    continue
                 Jij = ufl.derivative(Fi, f, ufl.TrialFunction(f.function_space))
-                Jij = ufl.algorithms.expand_derivatives(Jij)
-                row.append(None if Jij.empty() else Jij)
+                if coupled is None:
+                    Jij = ufl.algorithms.expand_derivatives(Jij)
+                    Jij = None if Jij.empty() else Jij
+                row.append(Jij)
             blocks.append(row)
         return blocks
+
+    def _coupling(self) -> set[tuple[int, int]]:
+        """Non-zero Jacobian blocks (row, column) of the built-in forms."""
+        G = len(self.groups)
+        pairs = {(i, i) for i in range(G + len(self.multipliers))}
+        for site in self.beam_mesh.joints:
+            j = self.scene.joints[site.joint]
+            a = self.beam_mesh.beam_group[self._index[j.parent]]
+            b = self.beam_mesh.beam_group[self._index[j.child]]
+            lam = G + site.slot
+            pairs |= {(a, b), (b, a), (a, lam), (lam, a), (b, lam), (lam, b)}
+        return pairs
 
     @property
     def entity_maps(self) -> list[dolfinx.mesh.EntityMap]:

@@ -132,9 +132,33 @@ class Solver:
         self.snes = self._nlp.solver
         self.force_scale = self._force_scale()
         # A closure, not a bound method: the SNES must not keep the solver alive.
-        test: Any = _convergence_test(opts.rtol * self.force_scale, opts.stol, opts.max_iterations)
+        test: Any = _convergence_test(
+            opts.rtol * self.force_scale, self._round_off_floor(), opts.stol, opts.max_iterations
+        )
         self.snes.setConvergenceTest(test)
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _round_off_floor(self) -> float:
+        """An estimate of the residual's round-off floor: eps x stiffness x sqrt(unknowns).
+
+        Each residual entry sums stress resultants such as EA Gamma, where Gamma is a
+        difference of O(1) numbers, so it carries an error of about eps EA (or eps EI / h).
+        """
+        scene = self.problem.scene
+        stiffness = max(
+            max(
+                *b.section.force_stiffness(),
+                *(c / (b_len / b.elements) for c in b.section.moment_stiffness()),
+            )
+            for b, b_len in zip(
+                scene.beams, (c.length for c in self.problem.beam_mesh.curves), strict=True
+            )
+        )
+        size = sum(
+            f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
+            for f in self.problem.unknowns
+        )
+        return float(np.finfo(np.float64).eps * stiffness * math.sqrt(size))
 
     def _force_scale(self) -> float:
         """Norm of the residual in the reference configuration under the full load.
@@ -253,25 +277,33 @@ class Solver:
 
 
 def _convergence_test(
-    atol: float, stol: float, max_iterations: int
+    atol: float, floor: float, stol: float, max_iterations: int
 ) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:
-    """Residual below ``atol``, or a Newton step below ``stol`` of x.
+    """Residual below ``atol``, a Newton step below ``stol`` of x, or stagnation at round-off.
 
     ``atol`` is ``rtol`` times the residual of the full load in the reference configuration:
     the same absolute accuracy at every load step (so the answer does not depend on the
     steps) and no dependence on how good the predictor was. The residual has a round-off
-    floor that grows with EA/h; below it the Newton step still shrinks to round-off, which
-    the step test detects.
+    ``floor`` that grows with the stiffness and the number of unknowns: once Newton stops
+    reducing a residual within 1000 floors of zero with a step below 1e-6 of x, it is as
+    converged as double precision allows.
     """
     reason: Any = PETSc.SNES.ConvergedReason
+    history: list[float] = []
 
     def converged(snes: PETSc.SNES, it: int, norms: tuple[float, float, float]) -> int:
         xnorm, step, fnorm = norms
+        if it == 0:
+            history.clear()
+        history.append(fnorm)
         if not math.isfinite(fnorm):
             return reason.DIVERGED_FNORM_NAN
         if fnorm <= atol:
             return reason.CONVERGED_FNORM_ABS
         if it > 0 and step <= stol * xnorm:
+            return reason.CONVERGED_SNORM_RELATIVE
+        stagnant = it > 1 and fnorm > 0.5 * history[-2] and history[-2] > 0.5 * history[-3]
+        if stagnant and fnorm <= 1e3 * floor and step <= 1e-6 * xnorm:
             return reason.CONVERGED_SNORM_RELATIVE
         if it >= max_iterations:
             return reason.DIVERGED_MAX_IT
