@@ -220,3 +220,24 @@ def test_prismatic_end_stops(sign):
         state = problem.joint_state("j0")
         assert abs(state.slide - sign * expected) < 1e-12
         assert np.allclose(state.force, [sign * F, 0.0, 0.0], atol=1e-10)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("axis_frame", ["parent", "global"])
+def test_prismatic_axis_fixed_or_carried_by_the_parent(axis_frame):
+    """A transverse load turns the parent's end: the slide follows the parent's axis d3
+    ("parent", exact) or stays along x ("global", the report's first approximation)."""
+    scene = straight_chain(
+        lengths=[1.0, 1.0], elements=4, section=isotropic(EA=1e4), kinds=["prismatic"],
+        axis=(1.0, 0.0, 0.0), stiffness=2.0, force=(1.0, 0.4, 0.2), axis_frame=axis_frame,
+    )
+    problem, report = solve(scene)
+    assert report.converged
+    check_constraints(problem)
+    rp, frame_p = problem.end_state("b0", "end")
+    rc, _ = problem.end_state("b1", "start")
+    gap = rc - rp
+    axis = frame_p[:, 2] if axis_frame == "parent" else np.array([1.0, 0.0, 0.0])
+    assert np.linalg.norm(np.cross(gap, axis)) < 1e-12
+    assert np.linalg.norm(gap) > 0.1 and np.linalg.norm(np.cross(frame_p[:, 2], [1, 0, 0])) > 0.05
+    assert abs(problem.joint_state("j0").slide - gap @ axis) < 1e-12
