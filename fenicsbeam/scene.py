@@ -206,6 +206,10 @@ class SolverOptions:
         max_cuts: how many times one load step may be halved.
         rtol: relative residual tolerance of each load step.
         stol: relative Newton step tolerance (below the residual's round-off floor).
+        linear_solver: LU of the Newton systems: ``"petsc"`` (PETSc's own, serial, banded
+            ordering; the fastest on single beams), ``"mumps"`` (any problem, parallel), or
+            ``"auto"`` (PETSc's for a single group of beams in serial, MUMPS otherwise, and
+            MUMPS whenever PETSc's meets a zero pivot).
 
     """
 
@@ -215,6 +219,7 @@ class SolverOptions:
     max_cuts: int = 8
     rtol: float = 1e-10
     stol: float = 1e-12
+    linear_solver: Literal["auto", "petsc", "mumps"] = "auto"
 
 
 @dataclass(frozen=True)
@@ -446,7 +451,7 @@ def _parse_solver(value: Any, source: str) -> SolverOptions:
     """Parse the ``[solver]`` table."""
     where = f"{source}: [solver]"
     table = _table(value, source, "solver")
-    _check_keys(table, where, optional=(*_SOLVER_INTS, *_SOLVER_FLOATS))
+    _check_keys(table, where, optional=(*_SOLVER_INTS, *_SOLVER_FLOATS, "linear_solver"))
     options: dict[str, Any] = {
         key: _integer(table[key], where, key, low, high)
         for key, (low, high) in _SOLVER_INTS.items()
@@ -455,6 +460,10 @@ def _parse_solver(value: Any, source: str) -> SolverOptions:
     for key in _SOLVER_FLOATS:
         if key in table:
             options[key] = _positive(table[key], where, key)
+    if "linear_solver" in table:
+        options["linear_solver"] = _choice(
+            table["linear_solver"], where, "linear_solver", ("auto", "petsc", "mumps")
+        )
     return SolverOptions(**options)
 
 

@@ -116,7 +116,7 @@ class Solver:
             "snes_divergence_tolerance": 1e300,
             "ksp_type": "preonly",
             "pc_type": "lu",
-            "pc_factor_mat_solver_type": "mumps",
+            **_lu_options(self._linear_solver(problem)),
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
@@ -130,6 +130,7 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
+        self.linear_solver = self._linear_solver(problem)
         self.force_scale = self._force_scale()
         # A closure, not a bound method: the SNES must not keep the solver alive.
         test: Any = _convergence_test(
@@ -137,6 +138,22 @@ class Solver:
         )
         self.snes.setConvergenceTest(test)
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    @staticmethod
+    def _linear_solver(problem: BeamProblem) -> str:
+        choice = problem.scene.solver.linear_solver
+        if choice == "auto":
+            serial = problem.beam_mesh.comm.size == 1
+            return "petsc" if serial and len(problem.unknowns) == 1 else "mumps"
+        return choice
+
+    def use_mumps(self) -> None:
+        """Switch the Newton systems to MUMPS (after PETSc's LU met a zero pivot)."""
+        pc = self.snes.getKSP().getPC()
+        pc.reset()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        self.linear_solver = "mumps"
 
     def _round_off_floor(self) -> float:
         """An estimate of the residual's round-off floor: eps x stiffness x sqrt(unknowns).
@@ -177,13 +194,28 @@ class Solver:
         return scale if scale > 0 else 1.0
 
     def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
-        """One Newton solve at ``load_factor`` from the current state."""
+        """One Newton solve at ``load_factor`` from the current state.
+
+        If PETSc's LU fails on the way (a zero pivot: no pivoting), the same solve is redone
+        from the same state with MUMPS, which is then kept.
+        """
         self.problem.set_load_factor(load_factor)
+        state = _State(self.problem.unknowns)
+        start = state.get()
         try:
             self._nlp.solve()
         except PETSc.Error as e:  # a factorisation failure: treat as divergence
             return False, self.snes.getIterationNumber(), float("nan"), f"PETSc error {e}"
         reason = int(self.snes.getConvergedReason())  # type: ignore[call-overload]
+        codes: Any = PETSc.SNES.ConvergedReason
+        if (
+            reason in (codes.DIVERGED_LINEAR_SOLVE, codes.DIVERGED_FUNCTION_NANORINF)
+            and self.linear_solver == "petsc"
+            and self.problem.scene.solver.linear_solver == "auto"
+        ):
+            self.use_mumps()
+            state.set(start)
+            return self._try(load_factor)
         residual = self.snes.getFunctionNorm()
         return (
             reason > 0,
@@ -276,6 +308,17 @@ class Solver:
         return report
 
 
+def _lu_options(solver: str) -> dict[str, Any]:
+    """PETSc options of one LU backend."""
+    if solver == "petsc":  # banded; the gauge multipliers' zero diagonals are swapped away
+        return {
+            "pc_factor_mat_solver_type": "petsc",
+            "pc_factor_mat_ordering_type": "rcm",
+            "pc_factor_nonzeros_along_diagonal": 1e-12,
+        }
+    return {"pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 0}  # AMD ordering
+
+
 def _convergence_test(
     atol: float, floor: float, stol: float, max_iterations: int
 ) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:
@@ -297,7 +340,7 @@ def _convergence_test(
             history.clear()
         history.append(fnorm)
         if not math.isfinite(fnorm):
-            return reason.DIVERGED_FNORM_NAN
+            return reason.DIVERGED_FUNCTION_NANORINF
         if fnorm <= atol:
             return reason.CONVERGED_FNORM_ABS
         if it > 0 and step <= stol * xnorm:

@@ -211,8 +211,14 @@ def test_prismatic_end_stops(sign):
     kappa, limit = 10.0, 0.1
     for F, expected in ((2.0, limit), (0.5, 0.05)):
         scene = straight_chain(
-            lengths=[1.0, 1.0], elements=2, section=isotropic(EA=1e6), kinds=["prismatic"],
-            axis=(1.0, 0.0, 0.0), stiffness=kappa, force=(sign * F, 0.0, 0.0), max_slide=limit,
+            lengths=[1.0, 1.0],
+            elements=2,
+            section=isotropic(EA=1e6),
+            kinds=["prismatic"],
+            axis=(1.0, 0.0, 0.0),
+            stiffness=kappa,
+            force=(sign * F, 0.0, 0.0),
+            max_slide=limit,
         )
         problem, report = solve(scene)
         assert report.converged, report.message
@@ -228,8 +234,14 @@ def test_prismatic_axis_fixed_or_carried_by_the_parent(axis_frame):
     """A transverse load turns the parent's end: the slide follows the parent's axis d3
     ("parent", exact) or stays along x ("global", the report's first approximation)."""
     scene = straight_chain(
-        lengths=[1.0, 1.0], elements=4, section=isotropic(EA=1e4), kinds=["prismatic"],
-        axis=(1.0, 0.0, 0.0), stiffness=2.0, force=(1.0, 0.4, 0.2), axis_frame=axis_frame,
+        lengths=[1.0, 1.0],
+        elements=4,
+        section=isotropic(EA=1e4),
+        kinds=["prismatic"],
+        axis=(1.0, 0.0, 0.0),
+        stiffness=2.0,
+        force=(1.0, 0.4, 0.2),
+        axis_frame=axis_frame,
     )
     problem, report = solve(scene)
     assert report.converged
