@@ -79,7 +79,8 @@ def plot_chain(problem: BeamProblem, path: str | Path, *, title: str = "") -> No
         zlabel="z",
     )
     ax.set_box_aspect((1, 1, 1))
-    ax.legend(loc="upper left")
+    if len(lines) <= 10:
+        ax.legend(loc="upper left")
     plan.set_aspect("equal")
     plan.set_xlabel("xyz"[i1])
     plan.set_ylabel("xyz"[i2])

@@ -69,9 +69,17 @@ def _pivot_axes(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
     """Pivot axis per beam; raises on scenes the discretisation cannot represent."""
     index = {b.name: i for i, b in enumerate(scene.beams)}
     axes: dict[int, npt.NDArray[np.float64]] = {}
+    joint_ends = {(j.parent, "end") for j in scene.joints} | {
+        (j.child, "start") for j in scene.joints
+    }
     for s in scene.supports:
         if s.kind != "pivot" or s.axis is None:
             continue
+        if s.stiffness > 0 and (s.beam, s.at) in joint_ends:
+            raise SceneError(
+                f"{scene.source}: [[support]] on {s.beam!r} {s.at}: a pivot spring at a joint is "
+                "not supported (put the spring in the joint instead)"
+            )
         a = np.asarray(s.axis, dtype=np.float64)
         a /= np.linalg.norm(a)
         i = index[s.beam]
