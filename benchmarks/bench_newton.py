@@ -1,0 +1,75 @@
+"""Cost of one Newton iteration on a single beam of N P1 elements, split by phase.
+
+Run: ``.venv/bin/python benchmarks/bench_newton.py [N ...]`` (default 1000 10000).
+Residual and Jacobian assembly, LU factorisation (numeric, the symbolic one reused) and
+the triangular solves, for PETSc's LU and MUMPS (mean of 5 repetitions, warm JIT cache).
+"""
+
+import dataclasses
+import sys
+import time
+
+from mpi4py import MPI
+
+import numpy as np
+
+import fenicsbeam  # noqa: F401
+from fenicsbeam.problem import BeamProblem
+from fenicsbeam.scene import Beam, Load, Scene, Section, SolverOptions, Support
+from fenicsbeam.solver import Solver
+
+
+def beam(n: int, linear_solver: str) -> Scene:
+    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
+    return Scene(
+        beams=(Beam("b", n, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
+        supports=(Support("b", "start", "clamp"),),
+        loads=(Load("b", "end", force=(0, 2.0, 0.3)),),
+        solver=dataclasses.replace(SolverOptions(degree=1, steps=1), linear_solver=linear_solver),
+    )
+
+
+def timed(f, repeat: int = 5) -> float:
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        f()
+    return 1e3 * (time.perf_counter() - t0) / repeat
+
+
+def main(sizes: list[int]) -> None:
+    print(
+        f"{'elements':>8} {'unknowns':>8} {'LU':>6} {'residual ms':>11} {'jacobian ms':>11} "
+        f"{'factor ms':>9} {'solve ms':>8} {'total ms':>8}"
+    )
+    for n in sizes:
+        for lu in ("petsc", "mumps"):
+            problem = BeamProblem(beam(n, lu), MPI.COMM_SELF)
+            solver = Solver(problem)
+            problem.set_load_factor(1.0)
+            nlp, snes = solver._nlp, solver.snes
+            x, b, A = nlp.x, nlp.b, nlp.A
+            ksp = snes.getKSP()
+            ksp.setOperators(A)
+            snes.computeJacobian(x, A)
+            ksp.setUp()  # symbolic factorisation, once
+            y = x.duplicate()
+            t_res = timed(lambda: snes.computeFunction(x, b))  # noqa: B023
+            t_jac = timed(lambda: snes.computeJacobian(x, A))  # noqa: B023
+
+            def factor() -> None:
+                A.assemble()  # marks the operator changed: numeric factorisation only
+                ksp.setOperators(A)  # noqa: B023
+                ksp.setUp()  # noqa: B023
+
+            t_fac = timed(factor)
+            t_sol = timed(lambda: ksp.solve(b, y))  # noqa: B023
+            size = x.getSize()
+            print(
+                f"{n:>8} {size:>8} {lu:>6} {t_res:>11.1f} {t_jac:>11.1f} {t_fac:>9.1f} "
+                f"{t_sol:>8.1f} {t_res + t_jac + t_fac + t_sol:>8.1f}"
+            )
+            assert np.isfinite(y.norm())
+
+
+if __name__ == "__main__":
+    main([int(a) for a in sys.argv[1:]] or [1000, 10000])
