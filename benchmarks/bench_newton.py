@@ -57,7 +57,7 @@ def main(sizes: list[int]) -> None:
             t_jac = timed(lambda: snes.computeJacobian(x, A))  # noqa: B023
 
             def factor() -> None:
-                A.assemble()  # marks the operator changed: numeric factorisation only
+                A.assemble()  # noqa: B023  (operator changed: numeric factorisation only)
                 ksp.setOperators(A)  # noqa: B023
                 ksp.setUp()  # noqa: B023
 
