@@ -26,7 +26,8 @@ def centrelines(
         ref = g.reference
         V = ref.r0.function_space
         u = dolfinx.fem.Function(V)
-        u.interpolate(g.w.sub(0).collapse())
+        points = V.element.interpolation_points
+        u.interpolate(dolfinx.fem.Expression(g.u, points))
         owned = V.dofmap.index_map.size_local
         r0 = ref.r0.x.array.reshape(-1, 3)[:owned]
         r = r0 + u.x.array.reshape(-1, 3)[:owned]

@@ -34,7 +34,6 @@ from typing import Any
 
 from mpi4py import MPI
 
-import basix.ufl
 import dolfinx
 import dolfinx.fem
 import numpy as np
@@ -56,6 +55,17 @@ from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
 from fenicsbeam.scene import Scene, SceneError, check_scene
 
 __all__ = ["BeamGroup", "BeamProblem", "JointState"]
+
+
+#: Component of the blocked unknown of (field, index): u (0, i), q (1, i), mu (2,).
+_COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, (1, 3): 6, (2,): 7}
+
+
+def _split(
+    w: ufl.core.expr.Expr,
+) -> tuple[ufl.core.expr.Expr, ufl.core.expr.Expr, ufl.core.expr.Expr]:
+    """(u, q, mu) of an 8-component unknown, test or trial function."""
+    return ufl.as_vector([w[i] for i in range(3)]), ufl.as_vector([w[i] for i in range(3, 7)]), w[7]
 
 
 def _vertex_dofs(V: dolfinx.fem.FunctionSpace, vertex: int) -> npt.NDArray[np.int32]:
@@ -98,7 +108,7 @@ class BeamGroup:
 
     Attributes:
         group: its mesh and maps.
-        W: mixed space of (u, q, mu) on the group's mesh.
+        W: space of (u, q, mu) on the group's mesh: Lagrange with 8 components per node.
         w: the unknown function.
         reference: reference position and frame fields.
         u, q, r, mu: displacement, spatial rotation quaternion, position, gauge multiplier.
@@ -267,32 +277,29 @@ class BeamProblem:
     def _define_group(self, group: Group) -> BeamGroup:
         """Space, unknowns and kinematics of one group: MODEL.md eqs. (2)-(4) and (6)."""
         degree = self.scene.solver.degree
-        element = basix.ufl.mixed_element(
-            [
-                lagrange_element(degree, (3,)),
-                lagrange_element(degree, (4,)),
-                lagrange_element(degree),
-            ]
-        )
-        W = dolfinx.fem.functionspace(group.mesh, element)
+        # One blocked element of 8 components per node, (u, q, mu) = (0:3, 3:7, 7): the
+        # matrices get block size 8 (blocked insertion is several times faster than a
+        # mixed element's scalar one).
+        W = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (8,)))
         w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
-        _, dofs = W.sub(1).sub(0).collapse()
-        w.x.array[dofs] = 1.0  # identity rotation
+        w.x.array.reshape(-1, 8)[:, 3] = 1.0  # identity rotation
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
 
-        u, q_local, mu = ufl.split(w)
+        u, q_local, mu = _split(w)
         q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
         r = ref.r0 + u
-        p = kin.multiply(q, ref.q0)
-        dp = kin.multiply(self.d_ds(q), ref.q0) + kin.multiply(q, self.d_ds(ref.q0))
-        Lambda = kin.rotation_matrix(p)
+        # Lambda = R(q) Lambda0 with Lambda0 = R(q0) data, so (MODEL.md eqs. 3-4)
+        #   Gamma = Lambda0^T (R^T r' - r0'),   K - K0 = Lambda0^T axial(R^T R'):
+        # the unknowns enter only through R(q) and its curvature, which keeps the forms small.
+        R = kin.rotation_matrix(q)
         Lambda0 = kin.rotation_matrix(ref.q0)
-        Gamma = Lambda.T * self.d_ds(r) - Lambda0.T * self.d_ds(ref.r0)
-        K = kin.material_curvature(p, dp) - kin.material_curvature(ref.q0, self.d_ds(ref.q0))
+        Lambda = R * Lambda0
+        Gamma = Lambda0.T * (R.T * self.d_ds(r) - self.d_ds(ref.r0))
+        K = Lambda0.T * kin.material_curvature(q, self.d_ds(q))
         N = ufl.as_vector([self.C_N[i] * Gamma[i] for i in range(3)])
         M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
         v = ufl.TestFunction(W)
-        _, dq_local, _ = ufl.split(v)
+        _, dq_local, _ = _split(v)
         dq = ufl.as_vector([dq_local[0], *(self.B * kin.vector_part(dq_local))])
         return BeamGroup(
             group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
@@ -481,7 +488,7 @@ class BeamProblem:
                 for c in comps:
                     fixed.setdefault(c, []).extend(vertices)
             for c, vertices in sorted(fixed.items()):
-                V = g.W.sub(c[0]) if len(c) == 1 else g.W.sub(c[0]).sub(c[1])
+                V = g.W.sub(_COMPONENT[c])
                 dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
                 value = 1.0 if c == (1, 0) else 0.0
                 bcs.append(dolfinx.fem.dirichletbc(np.float64(value), dofs, V))
@@ -624,8 +631,8 @@ class BeamProblem:
         g = self.groups[self.beam_mesh.beam_group[beam]]
         v = int(g.group.vertex_to_sub[vertex])
         x = g.w.x.array
-        u = np.array([x[_vertex_dofs(g.W.sub(0).sub(i), v)[0]] for i in range(3)])
-        ql = np.array([x[_vertex_dofs(g.W.sub(1).sub(i), v)[0]] for i in range(4)])
+        node = x.reshape(-1, 8)[_vertex_dofs(g.W, v)[0]]
+        u, ql = node[:3], node[3:7]
         d = _vertex_dofs(g.reference.r0.function_space, v)[0]
         r0 = g.reference.r0.x.array.reshape(-1, 3)[d]
         q0 = g.reference.q0.x.array.reshape(-1, 4)[d]

@@ -149,10 +149,14 @@ class Solver:
 
     def use_mumps(self) -> None:
         """Switch the Newton systems to MUMPS (after PETSc's LU met a zero pivot)."""
-        pc = self.snes.getKSP().getPC()
-        pc.reset()
+        old = self.snes.getKSP()
+        ksp = PETSc.KSP().create(old.getComm())
+        ksp.setOptionsPrefix(old.getOptionsPrefix())
+        ksp.setType("preonly")
+        pc = ksp.getPC()
         pc.setType("lu")
         pc.setFactorSolverType("mumps")
+        self.snes.setKSP(ksp)
         self.linear_solver = "mumps"
 
     def _round_off_floor(self) -> float:
