@@ -1,0 +1,95 @@
+"""Stress tests of numerical stability: many turns, extreme stiffness ratios, units.
+
+Longer variants belong in benchmarks/. Soft joints (stiffness below ~1e-2 EI/L with a load
+that swings the link far) are not yet robust: see the robustness issue.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "verification"))
+from cases import BEND_SECTION, cantilever, isotropic, straight_chain  # noqa: E402
+
+from fenicsbeam.scene import Arc, Beam, Load, Scene, Section, SolverOptions, Support  # noqa: E402
+from fenicsbeam.solver import solve  # noqa: E402
+
+
+@pytest.mark.mpi
+def test_six_full_turns_in_the_plane():
+    """End moment 12 pi EI / L winds the beam six times onto the same circle."""
+    scene = cantilever(
+        elements=96, degree=3, section=isotropic(), moment=(0.0, 0.0, 12 * math.pi), steps=24
+    )
+    problem, report = solve(scene)
+    assert report.converged, report.message
+    tip, frame = problem.end_state("beam", "end")
+    assert np.linalg.norm(tip) < 1e-7
+    assert np.allclose(frame, np.eye(3)[:, [1, 2, 0]], atol=1e-6)
+
+
+def test_six_full_turns_in_3d():
+    """Moment 12 pi EI / L and an out-of-plane force: a six-turn helix, converging in h."""
+    tips = []
+    for n in (96, 192):
+        scene = cantilever(
+            elements=n,
+            degree=2,
+            section=isotropic(),
+            moment=(0.0, 0.0, 12 * math.pi),
+            force=(0.0, 0.0, 2.0),
+            steps=48,
+        )
+        problem, report = solve(scene)
+        assert report.converged, report.message
+        tips.append(problem.end_state("beam", "end")[0])
+    assert abs(tips[1][2]) > 1e-3
+    assert np.linalg.norm(tips[1] - tips[0]) < 2e-5
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("kappa", [1.0, 1e4, 1e8, 1e12])
+def test_stiff_joints_tend_to_rigid(kappa):
+    """Hinge stiffness up to 1e12 EI / L: converges, the spring law holds, and the tip
+    tends to the rigid joint's: the hinge turns by m / kappa, moving the tip by ~ L m / kappa."""
+    options = {"lengths": [1.0, 1.0], "elements": 4, "section": isotropic(EI=1.0, EA=1e4)}
+    rigid, _ = solve(straight_chain(kinds=["rigid"], force=(0.0, 0.5, 0.0), **options))
+    scene = straight_chain(kinds=["revolute"], stiffness=kappa, force=(0.0, 0.5, 0.0), **options)
+    problem, report = solve(scene)
+    assert report.converged, report.message
+    state = problem.joint_state("j0")
+    moment = state.moment[2]
+    assert abs(kappa * math.sin(state.angle) - moment) < 1e-9 * abs(moment)
+    gap = np.linalg.norm(problem.end_state("b1", "end")[0] - rigid.end_state("b1", "end")[0])
+    if kappa >= 1e4:
+        assert gap < 2 * moment / kappa + 1e-10
+
+
+@pytest.mark.mpi
+def test_metres_and_millimetres_give_the_same_answer():
+    """The 45-degree bend in length units L and 1000 L (EI scales by 1e6): same shape."""
+    tips = []
+    for scale in (1.0, 1000.0):
+        s = BEND_SECTION
+        section = Section(
+            EA=s.EA,
+            GA1=s.GA1,
+            GA2=s.GA2,
+            GJ=s.GJ * scale**2,
+            EI1=s.EI1 * scale**2,
+            EI2=s.EI2 * scale**2,
+        )
+        arc = Arc(radius=100.0 * scale, angle=45.0, direction=(1.0, 0, 0), axis=(0, 0, 1.0))
+        scene = Scene(
+            beams=(Beam("bend", 16, (0.0, 0.0, 0.0), section, arc=arc),),
+            supports=(Support("bend", "start", "clamp"),),
+            loads=(Load("bend", "end", force=(0.0, 0.0, 600.0)),),
+            solver=SolverOptions(degree=2, steps=12),
+        )
+        problem, report = solve(scene)
+        assert report.converged
+        tips.append(problem.end_state("bend", "end")[0] / scale)
+    assert np.linalg.norm(tips[0] - tips[1]) / np.linalg.norm(tips[0]) < 1e-10
