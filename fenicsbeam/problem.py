@@ -313,7 +313,7 @@ class BeamProblem:
         bm = self.beam_mesh
         self._slot_data: list[dict[str, dolfinx.fem.Function]] = []
         multipliers = []
-        for k, (point_mesh, pmap) in enumerate(bm.slot_meshes):
+        for k, (point_mesh, _) in enumerate(bm.slot_meshes):
             shapes: dict[str, tuple[int, ...]] = {
                 "hinge": (3, 3),
                 "slide": (3, 3),
@@ -330,11 +330,7 @@ class BeamProblem:
                 for key, shape in shapes.items()
             }
             multipliers.append(data.pop("multipliers"))
-            ncells = point_mesh.topology.index_map(0)
-            vertices = pmap.sub_topology_to_topology(
-                np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
-            )
-            cell_of_vertex = {int(v): c for c, v in enumerate(vertices)}
+            cell_of_vertex = self._slot_cells(k)
             for site in bm.joints:
                 if site.slot != k or site.vertex < 0:
                     continue
@@ -498,12 +494,7 @@ class BeamProblem:
         self, slot: int, component: int, joints: list[int]
     ) -> npt.NDArray[np.int32]:
         """Dofs of one multiplier component of ``joints`` (collective)."""
-        point_mesh, pmap = self.beam_mesh.slot_meshes[slot]
-        ncells = point_mesh.topology.index_map(0)
-        vertices = pmap.sub_topology_to_topology(
-            np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
-        )
-        cell_of_vertex = {int(v): c for c, v in enumerate(vertices)}
+        cell_of_vertex = self._slot_cells(slot)
         sites = self.beam_mesh.joints
         cells = [cell_of_vertex[sites[j].vertex] for j in joints if sites[j].vertex >= 0]
         V = self.multipliers[slot].function_space.sub(component)
@@ -727,12 +718,20 @@ class BeamProblem:
 
     def _slot_cell(self, slot: int, vertex: int) -> int:
         """Cell of the point submesh of ``slot`` at a local parent vertex."""
+        return self._slot_cells(slot)[vertex]
+
+    def _slot_cells(self, slot: int) -> dict[int, int]:
+        """Local parent vertex -> cell of the point submesh of ``slot`` (computed once)."""
+        cache = self.__dict__.setdefault("_slot_cell_maps", {})
+        if slot in cache:
+            return cache[slot]
         point_mesh, pmap = self.beam_mesh.slot_meshes[slot]
         ncells = point_mesh.topology.index_map(0)
         vertices = pmap.sub_topology_to_topology(
             np.arange(ncells.size_local + ncells.num_ghosts, dtype=np.int32), inverse=False
         )
-        return int(np.flatnonzero(vertices == vertex)[0])
+        cache[slot] = {int(v): c for c, v in enumerate(vertices)}
+        return cache[slot]
 
     def _joint_multipliers(self, i: int) -> npt.NDArray[np.float64]:
         site = self.beam_mesh.joints[i]
