@@ -61,3 +61,28 @@ def test_failed_solve_exits_nonzero_and_says_why(tmp_path):
     summary = json.loads(out.read_text())
     assert summary["converged"] is False
     assert summary["load_factor"] == 0.0
+
+
+def test_joint_ends_that_do_not_meet(tmp_path):
+    text = (DEMOS / "report_chain.toml").read_text().replace(
+        'start = [1, 0, 0]\nend = [2, 0, 0]', 'start = [1.1, 0, 0]\nend = [2, 0, 0]'
+    )
+    assert "1.1" in text
+    scene = tmp_path / "gap.toml"
+    scene.write_text(text)
+    result = run("solve", str(scene), cwd=tmp_path)
+    assert result.returncode == 2
+    assert "[[joint]] 'elbow': the end of 'beam1' and the start of 'beam2'" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_report_chain_summary_has_joints(tmp_path):
+    out = tmp_path / "chain.json"
+    result = run("solve", str(DEMOS / "report_chain.toml"), "--json", str(out), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    elbow = json.loads(out.read_text())["joints"]["elbow"]
+    assert elbow["kind"] == "revolute"
+    assert abs(elbow["angle"] - 0.3734308768) < 1e-7
+    assert elbow["slide"] == pytest.approx(0.0, abs=1e-12)
+    assert np.allclose(elbow["force"], [0.0, 150.0, -40.0], atol=1e-8)
+    assert abs(np.dot(elbow["moment"], [0, 0, 1.0])) > 100.0
