@@ -392,7 +392,7 @@ class BeamProblem:
         has_force = any(any(ld.force) for ld in free_loads)
         has_dead = any(ld.moment_type == "dead" and any(ld.moment) for ld in free_loads)
         has_follower = any(ld.moment_type == "follower" and any(ld.moment) for ld in free_loads)
-        has_pivot_spring = any(s.kind == "pivot" and s.stiffness > 0 for s in scene.supports)
+        has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
             energy = add(energy, g.strain_energy_density * jac * dx)
@@ -422,9 +422,9 @@ class BeamProblem:
     def _joint_lagrangian(self, work: list[list[ufl.Form]]) -> ufl.Form:
         """Constraints lambda . g, springs Q and joint-vertex loads, MODEL.md eqs. (12)-(37)."""
         scene, lf = self.scene, self.load_factor
-        present = {
-            name for j in scene.joints for name, k in KINDS[j.kind].springs(j).items() if k > 0
-        }
+        # every spring law of the kinds present, even at zero stiffness: the soft-joint
+        # homotopy of the solver stiffens them temporarily without recompiling
+        present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
         has_loads = bool(self._joint_loads)
         total: ufl.Form | None = None
         for i, slot, a, b in self._joint_measure():
@@ -546,6 +546,55 @@ class BeamProblem:
                 lam.x.array[6 * lam.function_space.dofmap.list[cell, 0] + 2] = 0.0
         i = self._multiplier_bc_index[(site.slot, 2)]
         self.bcs[i] = self._inactive_multiplier_bc(site.slot, 2)  # in place: SNES holds the list
+
+    # -- soft joints ------------------------------------------------------------------------
+    _ROTATIONAL = ("revolute_sine", "revolute_linear", "spherical")
+
+    def spring_scale(self) -> float:
+        """A stiffness as stiff as the beams: max EI / L (moment per radian)."""
+        return max(
+            max(b.section.moment_stiffness()) / c.length
+            for b, c in zip(self.scene.beams, self.beam_mesh.curves, strict=True)
+        )
+
+    def has_soft_rotations(self, ratio: float = 1e-2) -> bool:
+        """Some joint or pivot turns with less than ``ratio`` of :meth:`spring_scale`."""
+        limit = ratio * self.spring_scale()
+        for j in self.scene.joints:
+            springs = KINDS[j.kind].springs(j)
+            if any(springs[n] < limit for n in self._ROTATIONAL if n in springs):
+                return True
+        return any(s.kind == "pivot" and s.stiffness < limit for s in self.scene.supports)
+
+    def stiffen_rotations(self, extra: float) -> None:
+        """Add ``extra`` (moment per radian) to every rotational joint spring and pivot.
+
+        For continuation from stiff to the real soft joints (``extra = 0`` restores them).
+        """
+        if not hasattr(self, "_springs0"):
+            self._springs0 = [d["springs"].x.array.copy() for d in self._slot_data]
+            self._pivot0 = self.pivot_stiffness.x.array.copy()
+            self._pivot_mask = np.zeros_like(self._pivot0)
+            for sup in self.scene.supports:
+                if sup.kind == "pivot":
+                    v = self.beam_mesh.end_vertices.get((self._index[sup.beam], sup.at))
+                    if v is not None:
+                        self._pivot_mask[_vertex_dofs(self.pivot_stiffness.function_space, v)] = 1
+        names = list(SPRINGS)
+        for data, base in zip(self._slot_data, self._springs0, strict=True):
+            values = base.copy().reshape(-1, len(names))
+            for site in self.beam_mesh.joints:
+                if site.vertex < 0 or data is not self._slot_data[site.slot]:
+                    continue
+                joint = self.scene.joints[site.joint]
+                dof = data["springs"].function_space.dofmap.list[
+                    self._slot_cell(site.slot, site.vertex), 0
+                ]
+                for n in KINDS[joint.kind].springs(joint):
+                    if n in self._ROTATIONAL:
+                        values[dof, names.index(n)] += extra
+            data["springs"].x.array[:] = values.ravel()
+        self.pivot_stiffness.x.array[:] = self._pivot0 + extra * self._pivot_mask
 
     # -- the public forms -------------------------------------------------------------------
     @property

@@ -228,6 +228,27 @@ class Solver:
             _REASONS.get(reason, str(reason)),
         )
 
+    def _stiffened(self, load_factor: float) -> tuple[bool, int, float, str]:
+        """Continuation from stiff joints to the real soft ones, at one load factor.
+
+        Soft hinges and pivots let a link swing far at small loads; Newton's additive update
+        of a large rotation then stretches the stiff links and diverges. With every
+        rotational spring stiffened by k = max EI/L, then k/10, ..., 1e-8 k and finally 0,
+        each Newton solve starts next to its answer.
+        """
+        problem = self.problem
+        scale = problem.spring_scale()
+        total = 0
+        ok, its, residual, why = False, 0, float("nan"), ""
+        for extra in [scale * 10.0**-k for k in range(9)] + [0.0]:
+            problem.stiffen_rotations(extra)
+            ok, its, residual, why = self._try(load_factor)
+            total += its
+            if not ok:
+                break
+        problem.stiffen_rotations(0.0)
+        return ok, total, residual, why
+
     def _update_stops(self) -> bool:
         """Touch the end stops that the slide passed, release those that would pull."""
         problem = self.problem
@@ -280,6 +301,9 @@ class Solver:
             if not ok:
                 state.set(current)
                 ok, its, residual, why = self._try(target)
+            if not ok and self.problem.has_soft_rotations():
+                state.set(current)
+                ok, its, residual, why = self._stiffened(target)
             for _ in range(8):  # end stops touched or released: solve the same load again
                 if not ok or not self._update_stops():
                     break

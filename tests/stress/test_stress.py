@@ -1,7 +1,7 @@
 """Stress tests of numerical stability: many turns, extreme stiffness ratios, units.
 
-Longer variants belong in benchmarks/. Soft joints (stiffness below ~1e-2 EI/L with a load
-that swings the link far) are not yet robust: see the robustness issue.
+Longer variants belong in benchmarks/. Soft and free joints are reached by continuation from
+stiffened ones (fenicsbeam.solver.Solver._stiffened).
 """
 
 import math
@@ -14,7 +14,16 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "verification"))
 from cases import BEND_SECTION, cantilever, isotropic, straight_chain  # noqa: E402
 
-from fenicsbeam.scene import Arc, Beam, Load, Scene, Section, SolverOptions, Support  # noqa: E402
+from fenicsbeam.scene import (  # noqa: E402
+    Arc,
+    Beam,
+    Joint,
+    Load,
+    Scene,
+    Section,
+    SolverOptions,
+    Support,
+)
 from fenicsbeam.solver import solve  # noqa: E402
 
 
@@ -93,3 +102,52 @@ def test_metres_and_millimetres_give_the_same_answer():
         assert report.converged
         tips.append(problem.end_state("bend", "end")[0] / scale)
     assert np.linalg.norm(tips[0] - tips[1]) / np.linalg.norm(tips[0]) < 1e-10
+
+
+@pytest.mark.mpi
+def test_free_hinge_aligns_the_link_with_the_force():
+    """Zero hinge stiffness and a transverse tip force: an equilibrium exists (the link
+    turns to carry the force axially, no moment at the hinge) and is found, by continuation
+    from stiffened hinges."""
+    scene = straight_chain(
+        lengths=[1.0, 1.0],
+        elements=4,
+        section=isotropic(EI=1.0, EA=1e4),
+        kinds=["revolute"],
+        stiffness=0.0,
+        force=(0.0, 0.5, 0.0),
+    )
+    problem, report = solve(scene)
+    assert report.converged, report.message
+    state = problem.joint_state("j0")
+    tip, _ = problem.end_state("b1", "end")
+    joint, _ = problem.end_state("b1", "start")
+    assert np.linalg.norm(state.moment) < 1e-9
+    link = (tip - joint) / np.linalg.norm(tip - joint)
+    assert np.allclose(link, [0.0, 1.0, 0.0], atol=1e-9)
+    assert state.angle > 1.0
+
+
+@pytest.mark.mpi
+def test_chain_on_a_free_pivot_hangs_under_gravity():
+    """Three links on a spring-less pivot and free hinges, horizontal, under their weight f:
+    they hang straight down, link k stretched by the weight below it (exact: v3 - 1 = N/EA)."""
+    EA, f = 1e5, 1.0
+    section = Section(EA=EA, GA1=EA, GA2=EA, GJ=10.0, EI1=10.0, EI2=10.0)
+    beams = tuple(
+        Beam(
+            f"l{i}", 4, (float(i), 0, 0), section, end=(i + 1.0, 0, 0), force_per_length=(0, -f, 0)
+        )
+        for i in range(3)
+    )
+    joints = tuple(
+        Joint(f"j{i}", "revolute", f"l{i}", f"l{i + 1}", axis=(0, 0, 1.0)) for i in range(2)
+    )
+    pivot = Support("l0", "start", "pivot", axis=(0, 0, 1.0))
+    problem, report = solve(Scene(beams, (pivot,), (), joints, SolverOptions(2, 4)))
+    assert report.converged, report.message
+    depth = 0.0
+    for i in range(3):
+        depth += 1.0 + f * (3 - i - 0.5) / EA  # mean tension of link i over EA
+        end, _ = problem.end_state(f"l{i}", "end")
+        assert np.allclose(end, [0.0, -depth, 0.0], atol=1e-10)
