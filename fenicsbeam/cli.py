@@ -23,11 +23,21 @@ def _solve(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
     from fenicsbeam.results import summary
-    from fenicsbeam.solver import solve
+    from fenicsbeam.solver import LoadStep, solve
 
     comm = MPI.COMM_WORLD
+
+    def progress(step: LoadStep) -> None:
+        if comm.rank == 0 and not args.quiet:
+            print(
+                f"load {step.load_factor:9.4f}: {step.iterations:3d} Newton iterations, "
+                f"residual {step.residual:.2e}",
+                file=sys.stderr,
+                flush=True,
+            )
+
     try:
-        problem, report = solve(scene, comm)
+        problem, report = solve(scene, comm, on_step=progress)
     except SceneError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -403,14 +403,22 @@ def solve(
     comm: MPI.Comm = MPI.COMM_WORLD,
     *,
     extend: Callable[[BeamProblem], None] | None = None,
+    on_step: Callable[[LoadStep], None] | None = None,
 ) -> tuple[BeamProblem, SolveReport]:
-    """Discretise and solve ``scene``; ``extend`` may add energies to the problem first."""
+    """Discretise and solve ``scene``.
+
+    Args:
+        scene: the description.
+        comm: the communicator to distribute the beams over.
+        extend: may add energies to the problem before the forms are compiled.
+        on_step: called after each converged load step.
+    """
     t0 = time.perf_counter()
     problem = BeamProblem(scene, comm)
     if extend is not None:
         extend(problem)
     solver = Solver(problem)
     setup = time.perf_counter() - t0 - solver.timings["compile"]
-    report = solver.solve()
+    report = solver.solve(on_step)
     report.timings["setup"] = setup
     return problem, report

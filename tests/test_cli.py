@@ -86,3 +86,13 @@ def test_report_chain_summary_has_joints(tmp_path):
     assert elbow["slide"] == pytest.approx(0.0, abs=1e-12)
     assert np.allclose(elbow["force"], [0.0, 150.0, -40.0], atol=1e-8)
     assert abs(np.dot(elbow["moment"], [0, 0, 1.0])) > 100.0
+
+
+def test_progress_per_load_step_and_quiet(tmp_path):
+    loud = run("solve", str(DEMOS / "bend45.toml"), cwd=tmp_path)
+    assert loud.returncode == 0
+    steps = [line for line in loud.stderr.splitlines() if line.startswith("load ")]
+    assert len(steps) == 12 and "Newton iterations, residual" in steps[-1]
+    assert steps[-1].startswith("load    1.0000")
+    quiet = run("solve", str(DEMOS / "bend45.toml"), "--quiet", cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
