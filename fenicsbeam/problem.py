@@ -235,7 +235,7 @@ class BeamProblem:
         self.pivot_stiffness = dolfinx.fem.Function(
             dolfinx.fem.functionspace(msh, ("Lagrange", 1)), name="pivot_stiffness"
         )
-        joint_ends = self._joint_ends()
+        joint_ends = self._joint_end_map = self._joint_ends()
         self._joint_loads: dict[int, npt.NDArray[np.float64]] = {}
         for load in self.scene.loads:
             values = np.zeros(9)
@@ -388,7 +388,7 @@ class BeamProblem:
             return term if total is None else total + term
 
         has_f = any(any(b.force_per_length) for b in scene.beams)
-        free_loads = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_ends()]
+        free_loads = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_end_map]
         has_force = any(any(ld.force) for ld in free_loads)
         has_dead = any(ld.moment_type == "dead" and any(ld.moment) for ld in free_loads)
         has_follower = any(ld.moment_type == "follower" and any(ld.moment) for ld in free_loads)

@@ -83,7 +83,7 @@ class SolveReport:
 
 
 class Solver:
-    """Newton-Raphson (SNES ``newtonls``, full steps) with LU (MUMPS) on a :class:`BeamProblem`.
+    """Newton-Raphson (SNES ``newtonls``, full steps) with LU on a :class:`BeamProblem`.
 
     Args:
         problem: the discretised scene; its extra energies must be added before this.
@@ -106,17 +106,16 @@ class Solver:
         self.F = dolfinx.fem.form(F, jit_options=jit, entity_maps=maps)
         self.J = dolfinx.fem.form(J, jit_options=jit, entity_maps=maps)
         t1 = time.perf_counter()
+        self.linear_solver = self._linear_solver(problem)
+        # tolerances: see _convergence_test, which replaces SNES's own test
         options: dict[str, Any] = {
             "snes_type": "newtonls",
             "snes_linesearch_type": "basic",
-            "snes_rtol": opts.rtol,
-            "snes_atol": 1e-300,
-            "snes_stol": opts.stol,
             "snes_max_it": opts.max_iterations,
             "snes_divergence_tolerance": 1e300,
             "ksp_type": "preonly",
             "pc_type": "lu",
-            **_lu_options(self._linear_solver(problem)),
+            **_lu_options(self.linear_solver),
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
@@ -130,7 +129,6 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
-        self.linear_solver = self._linear_solver(problem)
         self.force_scale = self._force_scale()
         # A closure, not a bound method: the SNES must not keep the solver alive.
         test: Any = _convergence_test(
@@ -165,16 +163,12 @@ class Solver:
         Each residual entry sums stress resultants such as EA Gamma, where Gamma is a
         difference of O(1) numbers, so it carries an error of about eps EA (or eps EI / h).
         """
-        scene = self.problem.scene
-        stiffness = max(
-            max(
-                *b.section.force_stiffness(),
-                *(c / (b_len / b.elements) for c in b.section.moment_stiffness()),
-            )
-            for b, b_len in zip(
-                scene.beams, (c.length for c in self.problem.beam_mesh.curves), strict=True
-            )
-        )
+        beams, curves = self.problem.scene.beams, self.problem.beam_mesh.curves
+        stiffness = 0.0
+        for b, curve in zip(beams, curves, strict=True):
+            h = curve.length / b.elements
+            stiffness = max(stiffness, *b.section.force_stiffness())
+            stiffness = max(stiffness, *(c / h for c in b.section.moment_stiffness()))
         size = sum(
             f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
             for f in self.problem.unknowns
