@@ -148,6 +148,8 @@ class ArcLength:
             if not (self._solved(ksp, self.F, self.a) and self._solved(ksp, self.P, self.t)):
                 return False, it, lam, fnorm, "linear solve failed"
             dl = self._correction(ds)
+            if not math.isfinite(dl):
+                return False, it, lam, fnorm, "no load correction (tangent normal to the arc)"
             self.a.axpy(dl, self.t)  # the correction a + dl b
             step = _norm(self.a)
             self.x.axpy(1.0, self.a)
@@ -166,7 +168,9 @@ class ArcLength:
         disc = c2 * c2 - 4.0 * c1 * c3
         if c1 <= 0.0 or disc < 0.0:  # Ramm's normal plane through the current increment
             u.destroy()
-            return -self.dot(dx, a) / self.dot(dx, b)
+            normal = self.dot(dx, b)
+            # (no correction along a tangent normal to the increment: the step then fails)
+            return -self.dot(dx, a) / normal if normal != 0.0 else math.nan
         root = math.sqrt(disc)
         roots = ((-c2 + root) / (2 * c1), (-c2 - root) / (2 * c1))
         # the root whose increment turns least from the current one

@@ -78,7 +78,7 @@ from fenicsbeam.geometry import (
     lagrange_element,
 )
 from fenicsbeam.joints import KINDS, orthonormal_basis
-from fenicsbeam.problem import ChainProblem, JointState, _pivot_axes
+from fenicsbeam.problem import ChainProblem, JointState, Strains, _pivot_axes
 from fenicsbeam.scene import Joint, Scene, SceneError, check_scene
 
 __all__ = ["PLANE_TOLERANCE", "PlanarGroup", "PlanarProblem", "Plane", "is_planar", "plane_of"]
@@ -457,6 +457,8 @@ class PlanarGroup:
         strain_energy_density: w of eq. (5), per unit reference length.
         dx: beam measure of this group (reduced Gauss; multiply by ``jac`` for ds).
         test: the test function of ``W``.
+        strains: the pairs (stiffness, strain) of (Gamma_t, Gamma_3, kappa), as functions of
+            any unknown of the space (``w = 1/2 sum C e^2``).
     """
 
     group: Group
@@ -477,6 +479,7 @@ class PlanarGroup:
     strain_energy_density: ufl.core.expr.Expr
     dx: ufl.Measure
     test: ufl.Argument
+    strains: Strains
 
 
 class PlanarProblem(ChainProblem):
@@ -632,10 +635,21 @@ class PlanarProblem(ChainProblem):
         t0 = ufl.as_vector([c0**2 - s0**2, 2 * c0 * s0]) / (c0**2 + s0**2)
         n0 = ufl.as_vector([-t0[1], t0[0]])
         dr0 = self._Et * self.d_ds(ref.r0)
-        y = R.T * (dr0 + self.d_ds(u2)) - dr0  # Lambda0^T y = Gamma (in-plane components)
-        gamma_t, gamma_3 = ufl.dot(n0, y), ufl.dot(t0, y)
-        kappa = rot.curvature(w, self.d_ds)
         C = self.C
+
+        def strains(w: Any) -> list[tuple[Any, Any]]:
+            """(GA_t, Gamma_t), (EA, Gamma_3), (EI_n, kappa) of an unknown ``w``."""
+            cos, sin = rot.cos_sin(w)
+            R = ufl.as_matrix([[cos, -sin], [sin, cos]])
+            u2 = ufl.as_vector([w[0], w[1]])
+            y = R.T * (dr0 + self.d_ds(u2)) - dr0  # Lambda0^T y = Gamma (in-plane components)
+            return [
+                (C[0], ufl.dot(n0, y)),
+                (C[1], ufl.dot(t0, y)),
+                (C[2], rot.curvature(w, self.d_ds)),
+            ]
+
+        (_, gamma_t), (_, gamma_3), (_, kappa) = strains(w)
         w_density = 0.5 * (C[0] * gamma_t**2 + C[1] * gamma_3**2 + C[2] * kappa**2)
 
         # the 3D quantities (outputs and user energies), in global coordinates
@@ -658,7 +672,7 @@ class PlanarProblem(ChainProblem):
             Gamma=ufl.as_vector([nu[1] * gamma_t, -nu[0] * gamma_t, gamma_3]),
             K=ufl.as_vector([nu[0] * kappa, nu[1] * kappa, 0 * kappa]),
             n=force, m=C[2] * kappa * n3, strain_energy_density=w_density,
-            dx=self._dx(group.index), test=ufl.TestFunction(W),
+            dx=self._dx(group.index), test=ufl.TestFunction(W), strains=strains,
         )  # fmt: skip
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
@@ -706,25 +720,28 @@ class PlanarProblem(ChainProblem):
         has_pivot = any(s.kind == "pivot" for s in scene.supports)
         energy: Any = None
         gauge: Any = None
+
+        def add(total: Any, term: Any) -> Any:
+            return term if total is None else total + term
+
+        self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
-            term = g.strain_energy_density * jac * dx
             if has_f:
-                term -= lf * ufl.dot(self.f, g.u_plane) * jac * dx
+                energy = add(energy, -lf * ufl.dot(self.f, g.u_plane) * jac * dx)
             if has_force:
-                term -= lf * ufl.dot(self.point_force, g.u_plane) * ds
+                energy = add(energy, -lf * ufl.dot(self.point_force, g.u_plane) * ds)
             if has_moment:  # dead and follower moments about n alike: work M delta theta
-                term -= lf * self.point_moment * g.theta * ds
+                energy = add(energy, -lf * self.point_moment * g.theta * ds)
             if has_pivot:
-                term += 0.5 * self.pivot_stiffness * g.theta**2 * ds
-            energy = term if energy is None else energy + term
+                energy = add(energy, 0.5 * self.pivot_stiffness * g.theta**2 * ds)
             density = rot.gauge(g.w)
             if density is not None:
-                term = density * self._dx_nodes(i)
-                gauge = term if gauge is None else gauge + term
+                gauge = add(gauge, density * self._dx_nodes(i))
         if scene.joints:
-            energy += self._joint_lagrangian()
-        self.energy: ufl.Form = energy
+            energy = add(energy, self._joint_lagrangian())
+        self.other_energy: ufl.Form | None = energy
+        self.energy: ufl.Form = add(sum(self.strain_energy[1:], self.strain_energy[0]), energy)
         self.gauge: ufl.Form | None = gauge
         self.virtual_work: list[ufl.Form | None] = [None] * len(self.unknowns)
 
@@ -856,16 +873,6 @@ class PlanarProblem(ChainProblem):
         self.pivot_stiffness.x.array[:] = self._pivot0 + extra * self._pivot_mask
 
     # -- the public forms -------------------------------------------------------------------
-
-    def residual(self) -> list[ufl.Form]:
-        """Stationarity of the Lagrangian: MODEL.md [P] in the plane."""
-        lagrangian = self.energy if self.gauge is None else self.energy + self.gauge
-        for term in self._extra_energy:
-            lagrangian += term
-        tests = [g.test for g in self.groups] + [
-            ufl.TestFunction(m.function_space) for m in self.multipliers
-        ]
-        return [ufl.derivative(lagrangian, f, v) for f, v in zip(self.unknowns, tests, strict=True)]
 
     @property
     def node_layout(self) -> tuple[int, slice, slice]:

@@ -29,6 +29,7 @@ on the unknowns instead of a multiplier.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,8 +55,11 @@ from fenicsbeam.geometry import (
 from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
 from fenicsbeam.scene import Scene, SceneError, check_scene
 
-__all__ = ["BeamGroup", "BeamProblem", "JointState"]
+__all__ = ["BeamGroup", "BeamProblem", "JointState", "StressPredictor"]
 
+
+#: (stiffness, strain) pairs of an unknown: the strain energy density is 1/2 sum C e^2.
+Strains = Callable[[ufl.core.expr.Expr], list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]]
 
 #: Component of the blocked unknown of (field, index): u (0, i), q (1, i), mu (2,).
 _COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, (1, 3): 6, (2,): 7}
@@ -117,6 +121,8 @@ class BeamGroup:
         n, m: spatial internal force and moment, shape (3,).
         strain_energy_density: w of eq. (5), per unit reference length.
         dx: beam measure of this group (reduced Gauss; multiply by ``jac`` for ds).
+        strains: the pairs (stiffness, strain) of the six components of Gamma and K, as
+            functions of any unknown of the space (``w = 1/2 sum C e^2``).
     """
 
     group: Group
@@ -137,6 +143,7 @@ class BeamGroup:
     dx: ufl.Measure
     test: ufl.Argument
     dq: ufl.core.expr.Expr
+    strains: Strains
 
 
 @dataclass(frozen=True)
@@ -163,6 +170,51 @@ class JointState:
     multipliers: npt.NDArray[np.float64]
 
 
+class StressPredictor:
+    r"""The iterates that the ``"mip"`` tangent linearises about, per group.
+
+    Before each Newton matrix, :meth:`advance` sets ``previous`` to the last iterate
+    :math:`x_k` and ``step`` to :math:`x - x_k` (the current state minus it): the predicted
+    stresses are :math:`C(\varepsilon(x_k) + d\varepsilon(x_k)[x - x_k])`. :meth:`anchor`
+    marks the current state as converged: the next matrix is linearised about it, and
+    :meth:`restart` goes back there (a new attempt from that state). A matrix assembled
+    right after :meth:`anchor` at that state is the exact tangent.
+    """
+
+    def __init__(self, unknowns: list[dolfinx.fem.Function]):
+        self.unknowns = unknowns
+        self.previous = [
+            dolfinx.fem.Function(f.function_space, name=f"{f.name}_previous") for f in unknowns
+        ]
+        self.step = [
+            dolfinx.fem.Function(f.function_space, name=f"{f.name}_step") for f in unknowns
+        ]
+        for f, previous in zip(unknowns, self.previous, strict=True):
+            previous.x.array[:] = f.x.array  # (the boundary lifting assembles with these too)
+        self._anchor = [f.x.array.copy() for f in unknowns]
+        self._last = [a.copy() for a in self._anchor]
+
+    def anchor(self) -> None:
+        """The current state is the one to linearise about (a converged one)."""
+        for a, last, f in zip(self._anchor, self._last, self.unknowns, strict=True):
+            a[:] = f.x.array
+            last[:] = f.x.array
+
+    def restart(self) -> None:
+        """Linearise the next matrix about the anchored state again."""
+        for a, last in zip(self._anchor, self._last, strict=True):
+            last[:] = a
+
+    def advance(self) -> None:
+        """Before a Newton matrix at the current state: move the last iterate on."""
+        for f, previous, step, last in zip(
+            self.unknowns, self.previous, self.step, self._last, strict=True
+        ):
+            previous.x.array[:] = last
+            np.subtract(f.x.array, last, out=step.x.array)
+            last[:] = f.x.array
+
+
 class ChainProblem:
     """What the 3D and the planar problems of a chain share.
 
@@ -183,6 +235,10 @@ class ChainProblem:
     _extra_energy: list[ufl.Form]
 
     bcs: list[dolfinx.fem.DirichletBC]
+    strain_energy: list[ufl.Form]
+    other_energy: ufl.Form | None
+    gauge: ufl.Form | None
+    virtual_work: list[ufl.Form | None]
 
     def _node_state(self, beam: int, vertex: int) -> tuple[npt.NDArray[np.float64], ...]:
         """Position, rotation and frame at a vertex the rank owns (subclasses)."""
@@ -203,13 +259,73 @@ class ChainProblem:
     def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
         raise NotImplementedError
 
-    def jacobian(self, F: list[ufl.Form]) -> list[list[ufl.Form | None]]:
-        """Exact tangent, block by block (unsymmetric in 3D where moments are dead or follower).
+    def residual(self, *, strain: bool = True) -> list[ufl.Form | None]:
+        """Stationarity of the Lagrangian minus the moments' virtual work: MODEL.md [P].
+
+        One form per unknown (the groups', then the joint multipliers'); ``strain=False``
+        leaves the beams' strain energy out (the rest of the Jacobian of the ``"mip"``
+        tangent), which may leave a form with nothing in it (``None``).
+        """
+        terms = list(self.strain_energy) if strain else []
+        terms += [t for t in (self.other_energy, self.gauge) if t is not None]
+        terms += self._extra_energy
+        tests = [g.test for g in self.groups] + [
+            ufl.TestFunction(m.function_space) for m in self.multipliers
+        ]
+        lagrangian = sum(terms[1:], terms[0]) if terms else None
+        forms: list[ufl.Form | None] = []
+        for f, v, vw in zip(self.unknowns, tests, self.virtual_work, strict=True):
+            F = None if lagrangian is None else ufl.derivative(lagrangian, f, v)
+            forms.append(vw if F is None and vw is None else F if vw is None else F - vw)
+        return forms
+
+    @property
+    def uses_mip(self) -> bool:
+        """Newton runs on the ``"mip"`` tangent: asked for, and on the load path.
+
+        Arc length keeps the exact tangent: its arcs follow the path's curvature through the
+        iteration counts, which the ``"mip"`` tangent keeps low even next to a limit point.
+        """
+        opts = self.scene.solver
+        return opts.tangent == "mip" and opts.path == "load"
+
+    @property
+    def predictor(self) -> StressPredictor:
+        """The iterates the ``"mip"`` tangent linearises about (made on first use).
+
+        Without :attr:`uses_mip` it holds nothing and does nothing.
+        """
+        if "_predictor" not in self.__dict__:
+            unknowns = [g.w for g in self.groups] if self.uses_mip else []
+            self._predictor = StressPredictor(unknowns)
+        return self._predictor
+
+    def jacobian(self, F: list[ufl.Form | None]) -> list[list[ufl.Form | None]]:
+        r"""The Newton matrix of the residual ``F``, block by block.
+
+        With ``tangent = "exact"``, the derivative of ``F`` (unsymmetric in 3D where moments
+        are dead or follower). With ``"mip"`` (the default), the beams' strain energy
+        contributes, instead of its second derivative,
+
+        .. math:: \int (C\,d\varepsilon[\Delta])\cdot d\varepsilon[\delta]
+                  + \hat\sigma\cdot d^2\varepsilon[\delta, \Delta]\,ds, \qquad
+                  \hat\sigma = C\,(\varepsilon(x_k) + d\varepsilon(x_k)[x - x_k]),
+
+        the stress resultants predicted linearly from the last iterate :math:`x_k`
+        (:class:`StressPredictor`) in place of :math:`C\varepsilon(x)`: Newton on the
+        mixed (Hellinger-Reissner) problem with the stresses condensed at the integration
+        points, whose discrete solution is the displacement problem's (Magisano, Leonetti &
+        Garcea 2017). At a converged state the two matrices agree; far from it the
+        prediction keeps the first iterates of a stiff beam from the huge axial forces of
+        the nonlinear strains, and Newton converges in far fewer iterations.
 
         Which blocks are non-zero follows from the joints (a group with itself, two groups
         sharing a joint, a group and the multipliers of its joints); with user-added
         energies, which may couple anything, UFL decides (slower: it expands derivatives).
         """
+        mip = self.uses_mip
+        if mip:
+            F = self.residual(strain=False)
         coupled = self._coupling() if not self._extra_energy else None
         blocks: list[list[ufl.Form | None]] = []
         for i, Fi in enumerate(F):
@@ -218,13 +334,30 @@ class ChainProblem:
                 if coupled is not None and (i, j) not in coupled:
                     row.append(None)
                     continue
-                Jij = ufl.derivative(Fi, f, ufl.TrialFunction(f.function_space))
-                if coupled is None:
+                trial = ufl.TrialFunction(f.function_space)
+                Jij = None if Fi is None else ufl.derivative(Fi, f, trial)
+                if coupled is None and Jij is not None:
                     Jij = ufl.algorithms.expand_derivatives(Jij)
                     Jij = None if Jij.empty() else Jij
+                if mip and i == j and i < len(self.groups):
+                    tangent = self._strain_tangent(i)
+                    Jij = tangent if Jij is None else Jij + tangent
                 row.append(Jij)
             blocks.append(row)
         return blocks
+
+    def _strain_tangent(self, i: int) -> ufl.Form:
+        """The strain energy's block of the ``"mip"`` tangent of group ``i``."""
+        g = self.groups[i]
+        previous, step = self.predictor.previous[i], self.predictor.step[i]
+        trial = ufl.TrialFunction(g.W)
+        density: Any = 0
+        for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True):
+            predicted = C * (e_k + ufl.derivative(e_k, previous, step))
+            de = ufl.derivative(e, g.w, g.test)
+            density += C * ufl.derivative(e, g.w, trial) * de
+            density += predicted * ufl.derivative(de, g.w, trial)
+        return density * self.jac * g.dx
 
     @staticmethod
     def _slot_functions(
@@ -477,27 +610,42 @@ class BeamProblem(ChainProblem):
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
 
         u, q_local, mu = _split(w)
-        q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
-        r = ref.r0 + u
-        # Lambda = R(q) Lambda0 with Lambda0 = R(q0) data, so (MODEL.md eqs. 3-4)
-        #   Gamma = Lambda0^T (R^T r' - r0'),   K - K0 = Lambda0^T axial(R^T R'):
-        # the unknowns enter only through R(q) and its curvature, which keeps the forms small.
-        R = kin.rotation_matrix(q)
-        Lambda0 = kin.rotation_matrix(ref.q0)
-        Lambda = R * Lambda0
-        Gamma = Lambda0.T * (R.T * self.d_ds(r) - self.d_ds(ref.r0))
-        K = Lambda0.T * kin.material_curvature(q, self.d_ds(q))
+        q, r, R, Gamma, K = self._kinematics(ref, w)
+        Lambda = R * kin.rotation_matrix(ref.q0)
         N = ufl.as_vector([self.C_N[i] * Gamma[i] for i in range(3)])
         M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
         v = ufl.TestFunction(W)
         _, dq_local, _ = _split(v)
         dq = ufl.as_vector([dq_local[0], *(self.B * kin.vector_part(dq_local))])
+
+        def strains(w: ufl.core.expr.Expr) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
+            *_, Gamma, K = self._kinematics(ref, w)
+            return [(self.C_N[i], Gamma[i]) for i in range(3)] + [
+                (self.C_M[i], K[i]) for i in range(3)
+            ]
+
         return BeamGroup(
             group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
             Lambda=Lambda, Gamma=Gamma, K=K, n=Lambda * N, m=Lambda * M,
             strain_energy_density=0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
-            dx=self._dx(group.index), test=v, dq=dq,
+            dx=self._dx(group.index), test=v, dq=dq, strains=strains,
         )  # fmt: skip
+
+    def _kinematics(self, ref: ReferenceFields, w: ufl.core.expr.Expr) -> tuple[Any, ...]:
+        """(q, r, R, Gamma, K) of an unknown ``w`` of a group's space (MODEL.md eqs. 3-4).
+
+        Lambda = R(q) Lambda0 with Lambda0 = R(q0) data, so Gamma = Lambda0^T (R^T r' - r0')
+        and K - K0 = Lambda0^T axial(R^T R'): the unknowns enter only through R(q) and its
+        curvature, which keeps the forms small.
+        """
+        u, q_local, _ = _split(w)
+        q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
+        r = ref.r0 + u
+        R = kin.rotation_matrix(q)
+        Lambda0 = kin.rotation_matrix(ref.q0)
+        Gamma = Lambda0.T * (R.T * self.d_ds(r) - self.d_ds(ref.r0))
+        K = Lambda0.T * kin.material_curvature(q, self.d_ds(q))
+        return q, r, R, Gamma, K
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
         """Per slot: the multipliers and the joints' frames, springs, offsets and loads."""
@@ -554,17 +702,17 @@ class BeamProblem(ChainProblem):
         has_dead = any(ld.moment_type == "dead" and any(ld.moment) for ld in free_loads)
         has_follower = any(ld.moment_type == "follower" and any(ld.moment) for ld in free_loads)
         has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
+        self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
-            energy = add(energy, g.strain_energy_density * jac * dx)
             gauge = add(gauge, g.mu * (ufl.dot(g.q_local, g.q_local) - 1) * self._dx_nodes(i))
             if has_f:
-                energy -= lf * ufl.dot(self.f, g.u) * jac * dx
+                energy = add(energy, -lf * ufl.dot(self.f, g.u) * jac * dx)
             if has_force:
-                energy -= lf * ufl.dot(self.point_force, g.u) * ds
+                energy = add(energy, -lf * ufl.dot(self.point_force, g.u) * ds)
             if has_pivot_spring:
                 phi = 2 * ufl.atan2(g.q_local[3], g.q_local[0])
-                energy += 0.5 * self.pivot_stiffness * phi**2 * ds
+                energy = add(energy, 0.5 * self.pivot_stiffness * phi**2 * ds)
             if has_dead:
                 work[i].append(lf * ufl.dot(self.dead_moment, kin.spatial_spin(g.q, g.dq)) * ds)
             if has_follower:
@@ -573,9 +721,12 @@ class BeamProblem(ChainProblem):
                 )
         if scene.joints:
             energy = add(energy, self._joint_lagrangian(work))
-        assert energy is not None and gauge is not None
-        self.energy: ufl.Form = energy
-        self.gauge: ufl.Form = gauge
+        assert gauge is not None
+        self.other_energy: ufl.Form | None = energy
+        self.energy: ufl.Form = sum(self.strain_energy[1:], self.strain_energy[0])
+        if energy is not None:
+            self.energy += energy
+        self.gauge: ufl.Form | None = gauge
         self.virtual_work: list[ufl.Form | None] = [
             sum(w[1:], w[0]) if w else None for w in work
         ] + [None] * len(self.multipliers)
@@ -771,20 +922,6 @@ class BeamProblem(ChainProblem):
             kept = KINDS[joint.kind].position + KINDS[joint.kind].rotation
             joints += sum(kept) + (1 if i in self.stops and not kept[2] else 0)
         return nodes - clamps + joints
-
-    def residual(self) -> list[ufl.Form]:
-        """Stationarity of the Lagrangian minus the moments' virtual work: MODEL.md [P]."""
-        lagrangian = self.energy + self.gauge
-        for term in self._extra_energy:
-            lagrangian += term
-        tests = [g.test for g in self.groups] + [
-            ufl.TestFunction(m.function_space) for m in self.multipliers
-        ]
-        forms = []
-        for f, v, vw in zip(self.unknowns, tests, self.virtual_work, strict=True):
-            F = ufl.derivative(lagrangian, f, v)
-            forms.append(F if vw is None else F - vw)
-        return forms
 
     # -- reading results ---------------------------------------------------------------------
     def _node_state(self, beam: int, vertex: int) -> tuple[npt.NDArray[np.float64], ...]:

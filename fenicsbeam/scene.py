@@ -230,6 +230,13 @@ class SolverOptions:
         stability: after each converged step, count the negative eigenvalues of the
             stiffness restricted to the constraints (the inertia of an LDL^T factorisation);
             a change marks a limit or bifurcation point.
+        tangent: the Newton matrix: ``"mip"`` (the mixed-integration-point tangent of
+            Magisano, Leonetti & Garcea, CMAME 313, 2017: its geometric stiffness takes the
+            stress resultants predicted linearly from the last iterate instead of those of
+            the current strains; the same residual, so the same answers, in a fraction of the
+            iterations on slender beams) or ``"exact"`` (the tangent of the residual). Arc
+            length always takes the exact one (its step control reads the path's curvature
+            from the iteration counts).
 
     """
 
@@ -244,6 +251,7 @@ class SolverOptions:
     max_steps: int = 500
     stability: bool = False
     formulation: Literal["auto", "3d", "planar", "planar-angle"] = "auto"
+    tangent: Literal["mip", "exact"] = "mip"
 
 
 @dataclass(frozen=True)
@@ -559,7 +567,8 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
         table,
         where,
         optional=(
-            *_SOLVER_INTS, *_SOLVER_FLOATS, "linear_solver", "path", "stability", "formulation"
+            *_SOLVER_INTS, *_SOLVER_FLOATS, "linear_solver", "path", "stability", "formulation",
+            "tangent",
         ),
     )
     options: dict[str, Any] = {
@@ -580,6 +589,8 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
         options["formulation"] = _choice(
             table["formulation"], where, "formulation", ("auto", "3d", "planar", "planar-angle")
         )
+    if "tangent" in table:
+        options["tangent"] = _choice(table["tangent"], where, "tangent", ("mip", "exact"))
     if "stability" in table:
         if not isinstance(table["stability"], bool):
             value = table["stability"]

@@ -174,6 +174,8 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
+        if problem.uses_mip:
+            self._predict_stresses()
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
         # A closure, not a bound method: the SNES must not keep the solver alive.
@@ -181,6 +183,23 @@ class Solver:
         self.snes.setConvergenceTest(test)
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _predict_stresses(self) -> None:
+        """Move the ``"mip"`` tangent's last iterate on before each Newton matrix."""
+        callback: Any = self.snes.getJacobian()
+        A, P, (assemble, args, kwargs) = callback
+        predictor, unknowns = self.problem.predictor, self._nlp.u
+        insert: Any = PETSc.InsertMode.INSERT
+        forward: Any = PETSc.ScatterMode.FORWARD
+
+        # A closure, not a bound method: the SNES must not keep the solver alive.
+        def jacobian(snes: PETSc.SNES, x: PETSc.Vec, J: PETSc.Mat, P: PETSc.Mat) -> None:
+            x.ghostUpdate(addv=insert, mode=forward)
+            dolfinx.fem.petsc.assign(x, unknowns)  # type: ignore[arg-type]
+            predictor.advance()
+            assemble(snes, x, J, P, *args, **kwargs)
+
+        self.snes.setJacobian(jacobian, A, P)
 
     def convergence_test(
         self, max_iterations: int | None = None
@@ -202,11 +221,13 @@ class Solver:
         assert self.inertia is not None
         x, A = self._nlp.x, self._nlp.A
         dolfinx.fem.petsc.assign(self._nlp.u, x)
+        self.problem.predictor.anchor()  # the exact tangent
         self.snes.computeJacobian(x, A, A)
         return self.inertia.negative_eigenvalues(A) - active_constraints(self.problem)
 
     def after_step(self, step: LoadStep, report: SolveReport) -> LoadStep:
         """Record a converged step (with its stability when asked for) in ``report``."""
+        self.problem.predictor.anchor()
         if self.inertia is not None:
             step = dataclasses.replace(step, negative_eigenvalues=self.stability())
         report.steps.append(step)
@@ -280,6 +301,7 @@ class Solver:
         from the same state with MUMPS, which is then kept.
         """
         self.problem.set_load_factor(load_factor)
+        self.problem.predictor.restart()
         state = _State(self.problem.unknowns)
         start = state.get()
         try:
@@ -322,6 +344,7 @@ class Solver:
             total += its
             if not ok:
                 break
+            problem.predictor.anchor()
         problem.stiffen_rotations(0.0)
         return ok, total, residual, why
 
@@ -359,6 +382,7 @@ class Solver:
         opts = self.problem.scene.solver
         t0 = time.perf_counter()
         report = SolveReport(converged=False, load_factor=0.0, timings=dict(self.timings))
+        self.problem.predictor.anchor()
         initial = self.stability() if self.inertia is not None else None
         if opts.path == "arclength":
             ArcLength(self).solve(report, on_step)
@@ -387,6 +411,7 @@ class Solver:
         current, previous = state.get(), None
         previous_factor = 0.0
         while report.load_factor < 1.0:
+            self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)
             if 1.0 - target < 1e-12:
                 target = 1.0

@@ -182,6 +182,7 @@ def critical_load(solver: Solver, *, rtol: float = 1e-8) -> CriticalPoint | None
         while hi - lo > rtol * abs(hi):
             mid = 0.5 * (lo + hi)
             state.set(x_lo)
+            problem.predictor.anchor()
             ok, *_ = solver._try(mid)
             count = solver.stability() if ok else None
             if count == before:
@@ -253,6 +254,7 @@ def free_motions(solver: Solver) -> list[str]:
         state.set(np.concatenate(problem.reference_unknowns()))
         problem.set_load_factor(0.0)
         dolfinx.fem.petsc.assign(nlp.u, x)
+        problem.predictor.anchor()  # the exact tangent
         solver.snes.computeJacobian(x, A, A)
         before = _mechanism_readings(problem)
         if not before:

@@ -104,10 +104,12 @@ def test_progress_per_load_step_and_quiet(tmp_path):
 
 
 def hard_bend(tmp_path: Path) -> Path:
-    """The 45-degree bend in 5 steps without step cutting: 0.2 and 0.4 converge (10 and 11
-    Newton iterations), 0.6 does not within 15."""
+    """The 45-degree bend in 5 steps without step cutting, on the exact tangent: 0.2 and 0.4
+    converge (10 and 11 Newton iterations), 0.6 does not within 15."""
     text = (MESHES / "bend45.toml").read_text()
-    text = text.replace("steps = 12", "steps = 5\nmax_cuts = 0\nmax_iterations = 15")
+    text = text.replace(
+        "steps = 12", 'steps = 5\nmax_cuts = 0\nmax_iterations = 15\ntangent = "exact"'
+    )
     scene = tmp_path / "hard.toml"
     scene.write_text(text)
     return scene
