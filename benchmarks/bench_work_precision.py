@@ -6,11 +6,12 @@ Run (warm JIT cache; about 5 min on a 2-core machine, ``--quick`` about 1 min)::
 
 Cases (the verification set-ups of ``tests/verification``):
 
-* ``elastica``: cantilever, perpendicular tip force P L^2 / EI = 10, EA = GA = 1e7 EI / L^2.
+* ``elastica``: cantilever, perpendicular tip force P L^2 / EI = 10, EA = GA = 1e7 EI / L^2
+  (4 load steps).
   Reference: the planar Reissner rod with the same EA and GA (shooting, RK4 with Richardson
   extrapolation), which reduces to the elliptic-integral elastica when EA, GA -> oo (checked
   when the reference is made; the two differ by ~1e-6 L here, the stretch and shear).
-* ``bend45``: Bathe & Bolourchi's 45-degree bend, tip force P = 600 (12 load steps).
+* ``bend45``: Bathe & Bolourchi's 45-degree bend, tip force P = 600 (2 load steps).
 * ``helix``: roll-up by M = 4 pi EI / L plus a force EI / L^2 * 2 along the moment axis, a
   3D helix with rotations past 2 pi (20 load steps).
 * ``chain``: the report's two beams and revolute joint (``meshes/report_chain.toml``), the
@@ -116,6 +117,10 @@ CASES = {
     ),
 }
 
+# Load steps: like the peers', the fewest that converge at every degree and element count
+# with no failed attempt (the "mip" tangent; the exact one needed 10 and 12).
+STEPS = {"elastica": 4, "bend45": 2}
+
 # The references: a fine P3 solve and the next coarser one (their difference bounds the
 # reference's error).
 REFERENCE_SOLVES = {"bend45": 128, "helix": 256, "chain": 64}
@@ -136,10 +141,11 @@ def scene(case: str, degree: int, elements: int) -> Any:
     if case == "elastica":
         section = isotropic(EI=1.0, EA=1e7)
         return cantilever(
-            elements=elements, degree=degree, section=section, force=(0.0, 10.0, 0.0), steps=10
-        )
+            elements=elements, degree=degree, section=section, force=(0.0, 10.0, 0.0),
+            steps=STEPS[case],
+        )  # fmt: skip
     if case == "bend45":
-        return bend45(P=600.0, elements=elements, degree=degree)
+        return bend45(P=600.0, elements=elements, degree=degree, steps=STEPS[case])
     if case == "helix":
         moment, force = (0.0, 0.0, 4 * math.pi), (0.0, 0.0, 2.0)
         return cantilever(

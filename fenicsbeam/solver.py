@@ -294,6 +294,14 @@ class Solver:
         scale = float(b.norm())  # type: ignore[arg-type]
         return scale if scale > 0 else 1.0
 
+    def _residual_norm(self, load_factor: float) -> float:
+        """|F| of the current state at ``load_factor`` (collective)."""
+        self.problem.set_load_factor(load_factor)
+        x, b = self._nlp.x, self._nlp.b
+        dolfinx.fem.petsc.assign(self._nlp.u, x)
+        self.snes.computeFunction(x, b)
+        return float(b.norm())  # type: ignore[arg-type]
+
     def _try(self, load_factor: float) -> tuple[bool, int, float, str]:
         """One Newton solve at ``load_factor`` from the current state.
 
@@ -369,9 +377,10 @@ class Solver:
     def solve(self, on_step: Callable[[LoadStep], None] | None = None) -> SolveReport:
         """Apply the load in ``steps`` equal increments, halving an increment that fails.
 
-        Each step starts from the secant extrapolation of the last two converged states
-        (from the last state alone if that fails); the converged answer does not depend on
-        the predictor, only the iteration count does.
+        Each step starts from the secant extrapolation of the last two converged states if
+        its residual is the smaller one (from the last state otherwise, or when that
+        fails); the converged answer does not depend on the predictor, only the iteration
+        count does.
 
         Args:
             on_step: called after each converged step (e.g. to write output).
@@ -418,9 +427,11 @@ class Solver:
             ok = False
             if previous is not None:
                 ratio = (target - report.load_factor) / (report.load_factor - previous_factor)
+                plain = self._residual_norm(target)
                 state.set(current + ratio * (current - previous))
-                ok, its, residual, why = self._try(target)
-                report.failed_iterations += 0 if ok else its
+                if self._residual_norm(target) < plain:  # the secant starts closer
+                    ok, its, residual, why = self._try(target)
+                    report.failed_iterations += 0 if ok else its
             if not ok:
                 state.set(current)
                 ok, its, residual, why = self._try(target)

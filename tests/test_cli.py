@@ -104,8 +104,8 @@ def test_progress_per_load_step_and_quiet(tmp_path):
 
 
 def hard_bend(tmp_path: Path) -> Path:
-    """The 45-degree bend in 5 steps without step cutting, on the exact tangent: 0.2 and 0.4
-    converge (10 and 11 Newton iterations), 0.6 does not within 15."""
+    """The 45-degree bend in 5 steps without step cutting, on the exact tangent: 0.2 converges
+    (10 Newton iterations), 0.4 does not within 15."""
     text = (MESHES / "bend45.toml").read_text()
     text = text.replace(
         "steps = 12", 'steps = 5\nmax_cuts = 0\nmax_iterations = 15\ntangent = "exact"'
@@ -119,17 +119,17 @@ def test_divergence_keeps_every_converged_step(tmp_path):
     result = run("solve", str(hard_bend(tmp_path)), "--output", "out", "--fields", cwd=tmp_path)
     assert result.returncode == 1
     error = result.stderr.splitlines()[-1]
-    assert error.startswith("error: Newton failed at load factor 0.6 (last converged 0.4)")
+    assert error.startswith("error: Newton failed at load factor 0.4 (last converged 0.2)")
     assert "SNES DIVERGED_MAX_IT, residual" in error
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["converged"] is False
-    assert summary["load_factor"] == pytest.approx(0.4)
+    assert summary["load_factor"] == pytest.approx(0.2)
     assert summary["message"] == error.removeprefix("error: ")
-    assert [s["load_factor"] for s in summary["steps"]] == pytest.approx([0.2, 0.4])
+    assert [s["load_factor"] for s in summary["steps"]] == pytest.approx([0.2])
     assert summary["steps"][-1]["beams"]["bend"]["end"] == summary["beams"]["bend"]["end"]
     assert len(summary["centrelines"]["bend"]["current"]) == 16 * 2 + 1
     grids = (tmp_path / "out" / "fields.xdmf").read_text().count("<Time Value=")
-    assert grids == 2  # the field file holds the same steps
+    assert grids == 1  # the field file holds the same steps
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hard.toml", "out"]
     # and the pictures can be drawn from what was kept
     plot = run("plot", "out/summary.json", cwd=tmp_path)

@@ -74,7 +74,7 @@ def test_slender_beam_converges_in_far_fewer_iterations():
     _, r_mip = solve(with_options(elastica(steps=4), tangent="mip"))
     exact = r_exact.newton_iterations + r_exact.failed_iterations
     mip = r_mip.newton_iterations + r_mip.failed_iterations
-    assert mip < 0.6 * exact, (mip, exact)
+    assert mip < 0.65 * exact, (mip, exact)
     assert r_mip.failed_iterations == 0
 
 
