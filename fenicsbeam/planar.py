@@ -637,19 +637,24 @@ class PlanarProblem(ChainProblem):
         dr0 = self._Et * self.d_ds(ref.r0)
         C = self.C
 
-        def strains(w: Any) -> list[tuple[Any, Any]]:
-            """(GA_t, Gamma_t), (EA, Gamma_3), (EI_n, kappa) of an unknown ``w``."""
-            cos, sin = rot.cos_sin(w)
+        def pairs(x: Any) -> list[tuple[Any, Any]]:
+            """(GA_t, Gamma_t), (EA, Gamma_3), (EI_n, kappa) of an unknown ``x``."""
+            cos, sin = rot.cos_sin(x)
             R = ufl.as_matrix([[cos, -sin], [sin, cos]])
-            u2 = ufl.as_vector([w[0], w[1]])
+            u2 = ufl.as_vector([x[0], x[1]])
             y = R.T * (dr0 + self.d_ds(u2)) - dr0  # Lambda0^T y = Gamma (in-plane components)
             return [
                 (C[0], ufl.dot(n0, y)),
                 (C[1], ufl.dot(t0, y)),
-                (C[2], rot.curvature(w, self.d_ds)),
+                (C[2], rot.curvature(x, self.d_ds)),
             ]
 
-        (_, gamma_t), (_, gamma_3), (_, kappa) = strains(w)
+        own = pairs(w)
+
+        def strains(x: Any) -> list[tuple[Any, Any]]:
+            return own if x is w else pairs(x)
+
+        (_, gamma_t), (_, gamma_3), (_, kappa) = own
         w_density = 0.5 * (C[0] * gamma_t**2 + C[1] * gamma_3**2 + C[2] * kappa**2)
 
         # the 3D quantities (outputs and user energies), in global coordinates

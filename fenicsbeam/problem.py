@@ -618,11 +618,15 @@ class BeamProblem(ChainProblem):
         _, dq_local, _ = _split(v)
         dq = ufl.as_vector([dq_local[0], *(self.B * kin.vector_part(dq_local))])
 
-        def strains(w: ufl.core.expr.Expr) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
-            *_, Gamma, K = self._kinematics(ref, w)
+        def pairs(Gamma: Any, K: Any) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
             return [(self.C_N[i], Gamma[i]) for i in range(3)] + [
                 (self.C_M[i], K[i]) for i in range(3)
             ]
+
+        own = pairs(Gamma, K)
+
+        def strains(x: ufl.core.expr.Expr) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
+            return own if x is w else pairs(*self._kinematics(ref, x)[3:])
 
         return BeamGroup(
             group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
