@@ -7,7 +7,6 @@ A failed solve keeps the last converged load step in the unknowns and says why.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
 import math
 import os
@@ -22,13 +21,10 @@ from petsc4py import PETSc
 
 import dolfinx.fem
 import dolfinx.fem.petsc
-import dolfinx.jit
-import ffcx
-import ffcx.codegeneration.jit
 import numpy as np
 import numpy.typing as npt
-import ufl
 
+from fenicsbeam import jit as jit_forms
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
@@ -68,54 +64,6 @@ def jit_options() -> dict[str, Any]:
         "timeout": 600,
         "cffi_extra_compile_args": KERNEL_FLAGS,
     }
-
-
-def _leaves(forms: Any) -> list[ufl.Form]:
-    """The UFL forms of a form or nested lists of forms (``None`` left out), in order."""
-    if forms is None:
-        return []
-    if isinstance(forms, list | tuple):
-        return [f for item in forms for f in _leaves(item)]
-    return [forms]
-
-
-@dolfinx.jit.mpi_jit_decorator
-def _compile_module(forms: list[ufl.Form], jit: dict[str, Any]) -> Any:
-    """All ``forms`` compiled by FFCx into one module (rank 0 first, then the others load)."""
-    options = ffcx.get_options({"scalar_type": dolfinx.default_scalar_type})
-    return ffcx.codegeneration.jit.compile_forms(
-        forms, options=options, **dolfinx.jit.get_options(jit)
-    )
-
-
-def _compile(forms: Any, jit: dict[str, Any], maps: list[Any], comm: MPI.Comm) -> Any:
-    """``dolfinx.fem.form`` of every form in nested lists of forms, as one compiled module.
-
-    One C file and one compiler run for a problem's residual and Jacobian blocks (a chain
-    has a dozen forms: the per-module overhead of compiling, linking and loading them
-    one by one was a third of a cold start), and one cache look-up when warm. The JIT
-    cache is split into 256 folders by the forms' signatures (which FFCx computes and keeps
-    on the forms anyway): looking a module up lists its folder, and one folder of thousands
-    of modules costs milliseconds per look-up.
-    """
-    flat = _leaves(forms)
-    if not flat:
-        return dolfinx.fem.form(forms, entity_maps=maps)
-    key = hashlib.sha256("".join(f.signature() for f in flat).encode()).hexdigest()
-    shard = {**jit, "cache_dir": str(Path(jit["cache_dir"]) / key[:2])}
-    objects, module, code = _compile_module(comm, flat, shard)
-    compiled = {id(f): (objects[i], module, code) for i, f in enumerate(flat)}
-    original = dolfinx.jit.ffcx_jit
-
-    def ffcx_jit(comm: MPI.Comm, form: Any, *args: Any, **kwargs: Any) -> Any:
-        hit = compiled.get(id(form))
-        return hit if hit is not None else original(comm, form, *args, **kwargs)
-
-    dolfinx.jit.ffcx_jit = ffcx_jit  # dolfinx.fem.form compiles through it: hand it ours
-    try:
-        return dolfinx.fem.form(forms, entity_maps=maps)
-    finally:
-        dolfinx.jit.ffcx_jit = original
 
 
 @dataclass(frozen=True)
@@ -186,7 +134,13 @@ class Solver:
         kind: str | None = "mpi"
         if len(F) == 1:  # a single block: plain forms, block-sparse (8 x 8 node blocks)
             F, J, unknowns, kind = F[0], J[0][0], unknowns[0], "baij"
-        self.F, self.J = _compile([F, J], jit, maps, problem.beam_mesh.comm)
+        # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
+        # own, the rest in one: their C compilers run side by side
+        blocks = [J] if kind == "baij" else [J[i][i] for i in range(len(problem.groups))]
+        big = [b for b in blocks if b is not None]
+        rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
+        parts = [p for p in [*([b] for b in big), rest] if p]
+        self.F, self.J = jit_forms.forms([F, J], parts, jit, maps, problem.beam_mesh.comm)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
         # tolerances: see _convergence_test, which replaces SNES's own test

@@ -2,6 +2,7 @@
 
 from mpi4py import MPI
 
+import numpy as np
 import pytest
 
 from fenicsbeam.scene import parse_scene
@@ -42,3 +43,15 @@ def test_other_numbers_recompile_nothing(tmp_path, monkeypatch, out_of_plane):
     _, report = solve(chain(250.0, 7, 3e4, 40.0, 2e5, 2 * out_of_plane))
     assert report.converged
     assert sorted(str(p) for p in tmp_path.rglob("*")) == compiled
+
+
+def test_kernels_leave_subnormals_alone(tmp_path, monkeypatch):
+    """The kernels are compiled with -funsafe-math-optimizations but linked without it: a
+    shared object linked with it carries crtfastmath.o, which on loading flushes subnormal
+    numbers to zero in the whole process (hypothesis, numpy, everything)."""
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    _, report = solve(chain(1.7, 3, 2.0, 0.5, 1.0, 0.0))  # a fresh cache: compiled here
+    assert report.converged
+    assert any(p.suffix == ".so" for p in tmp_path.rglob("*"))
+    tiny = np.float64(1e-310)  # subnormal
+    assert tiny * np.float64(1.0) > 0.0

@@ -1,0 +1,213 @@
+"""Compiling a problem's forms: a few FFCx modules, their C compilers running in parallel.
+
+A chain's residual and Jacobian are a dozen forms, and a cold start is mostly their JIT: FFCx's
+code generation (Python) and the C compiler (``-O1`` on a few MB of straight-line kernels for
+the Jacobian's diagonal blocks). :func:`compile_parts` makes one module per *part* (a list of
+forms), with FFCx's own naming, cache layout and file protocol (so a module compiled here is a
+module FFCx finds, and the reverse), but it starts each C compiler as a background process and
+goes on generating the next part's code meanwhile, keeping up to ``os.cpu_count()`` compilers
+at work. :func:`forms` hands the compiled forms to :func:`dolfinx.fem.form`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import os
+import shlex
+import subprocess
+import sys
+import sysconfig
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mpi4py import MPI
+
+import cffi
+import dolfinx
+import dolfinx.fem
+import dolfinx.jit
+import ffcx
+import ffcx.codegeneration
+import ffcx.codegeneration.jit as ffcx_jit
+import ffcx.compiler
+import ffcx.naming
+import numpy as np
+import ufl
+
+__all__ = ["compile_parts", "forms", "leaves"]
+
+
+def leaves(nested: Any) -> list[ufl.Form]:
+    """The UFL forms of a form or nested lists of forms (``None`` left out), in order."""
+    if nested is None:
+        return []
+    if isinstance(nested, list | tuple):
+        return [f for item in nested for f in leaves(item)]
+    return [nested]
+
+
+@dataclass
+class _Build:
+    """A module being compiled: its C compiler's process and what to load after."""
+
+    name: str
+    form_names: list[str]
+    cache_dir: Path
+    process: subprocess.Popen[bytes] | None
+    command: list[str]
+    link: list[str]
+
+
+def _module_name(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> str:
+    """FFCx's name of the module of ``part`` (its cache key)."""
+    signature = ffcx_jit._compute_option_signature(options) + ffcx_jit._compilation_signature(
+        jit["cffi_extra_compile_args"], jit["cffi_debug"]
+    )
+    return "libffcx_forms_" + ffcx.naming.compute_signature(part, signature)
+
+
+def _start(
+    part: list[ufl.Form], name: str, names: list[str], cache_dir: Path, options: dict[str, Any],
+    jit: dict[str, Any],
+) -> _Build:  # fmt: skip
+    """Generate the C code of ``part`` (FFCx's declarations) and its compiler command."""
+    code, _ = ffcx.compiler.compile_ufl_objects(part, namespace=name, options=options)
+    decl = (
+        ffcx_jit.UFC_HEADER_DECL.format(np.dtype(options["scalar_type"]).name)
+        + ffcx_jit.UFC_INTEGRAL_DECL
+        + ffcx_jit.UFC_FORM_DECL
+        + "".join(f"extern ufcx_form {n};\n" for n in names)
+    )
+    builder = cffi.FFI()
+    builder.set_source(name, code[1])
+    builder.cdef(decl)
+    c_file = cache_dir / f"{name}.c"
+    with contextlib.redirect_stdout(io.StringIO()):  # ("generating ...")
+        builder.emit_c_code(str(c_file))
+    target = cache_dir / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
+    compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
+    libraries = [f"-l{lib}" for lib in [*ffcx_jit._libraries, *(jit["cffi_libraries"] or [])]]
+    objects = c_file.with_suffix(".o")
+    command = [
+        *compiler, "-c", "-fPIC", "-std=c17", *jit["cffi_extra_compile_args"],
+        f"-I{ffcx.codegeneration.get_include_path()}", f"-I{sysconfig.get_paths()['include']}",
+        str(c_file), "-o", str(objects),
+    ]  # fmt: skip
+    # Linked apart, without the compile flags: linking with -funsafe-math-optimizations
+    # would add crtfastmath.o, which flushes subnormals to zero in the whole process.
+    link = [*compiler, "-shared", str(objects), "-o", str(target), *libraries]
+    return _Build(name, names, cache_dir, None, command, link)
+
+
+def _launch(build: _Build) -> _Build:
+    """Start the C compiler of a generated module in the background."""
+    build.process = subprocess.Popen(
+        build.command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    return build
+
+
+def _finish(build: _Build) -> tuple[list[Any], Any]:
+    """Wait for a compiler, mark the module ready (FFCx's protocol) and load it."""
+    assert build.process is not None
+    _, error = build.process.communicate()
+    c_file = build.cache_dir / f"{build.name}.c"
+    failed, command = build.process.returncode != 0, build.command
+    if not failed:
+        command = build.link
+        linked = subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        failed, error = linked.returncode != 0, linked.stderr
+    c_file.with_suffix(".o").unlink(missing_ok=True)
+    if failed:
+        os.replace(c_file, c_file.with_suffix(".c.failed"))  # the next run compiles again
+        raise RuntimeError(
+            f"JIT: the C compiler failed on {c_file.name} ({shlex.join(command)}):\n"
+            + error.decode(errors="replace")
+        )
+    with open(c_file.with_suffix(".c.cached"), "x") as ready:
+        ready.write(shlex.join(build.command) + "\n" + shlex.join(build.link) + "\n")
+    return ffcx_jit._load_objects(build.cache_dir, build.name, build.form_names)
+
+
+def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
+    """Each part's compiled forms and module (on one process)."""
+    options = ffcx.get_options({"scalar_type": dolfinx.default_scalar_type})
+    jit = dolfinx.jit.get_options(jit)
+    root = Path(jit["cache_dir"])
+    done: dict[int, tuple[list[Any], Any]] = {}
+    running: list[tuple[int, _Build]] = []
+    workers = max(1, os.cpu_count() or 1)
+    try:
+        for k, part in enumerate(parts):
+            name = _module_name(part, options, jit)
+            names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
+            # 256 folders by module: one folder of thousands costs milliseconds per look-up
+            cache_dir = root / hashlib.sha256(name.encode()).hexdigest()[:2]
+            objects, module = ffcx_jit.get_cached_module(name, names, cache_dir, jit["timeout"])
+            if objects is not None:
+                done[k] = (objects, module)
+                continue
+            try:  # (code generation goes on while earlier compilers run)
+                build = _start(part, name, names, cache_dir, options, jit)
+            except Exception:
+                c_file = cache_dir / f"{name}.c"
+                os.replace(c_file, c_file.with_suffix(".c.failed"))
+                raise
+            while len(running) >= workers:
+                j, oldest = running.pop(0)
+                done[j] = _finish(oldest)
+            running.append((k, _launch(build)))
+        for j, build in running:
+            done[j] = _finish(build)
+        running.clear()
+    finally:
+        for _, build in running:  # an error elsewhere: stop the compilers left
+            if build.process is not None:
+                build.process.kill()
+                build.process.wait()
+    return [done[k] for k in range(len(parts))]
+
+
+def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
+    """Each part (a list of UFL forms) as one module: per part, (ufcx forms, module).
+
+    Collective on ``comm``: rank 0 compiles, the others then load from the cache.
+    """
+    compiled: list[Any] = _on_rank_0_first(comm, parts, jit)
+    return compiled
+
+
+_on_rank_0_first: Callable[..., Any] = dolfinx.jit.mpi_jit_decorator(_compile_parts)
+
+
+def forms(
+    nested: Any, parts: list[list[ufl.Form]], jit: dict[str, Any], maps: list[Any],
+    comm: MPI.Comm,
+) -> Any:  # fmt: skip
+    """``dolfinx.fem.form`` of the nested lists of forms ``nested``, compiled in ``parts``.
+
+    Every form of ``nested`` must be in exactly one part.
+    """
+    compiled: dict[int, tuple[Any, Any, Any]] = {}
+    for part, (objects, module) in zip(parts, compile_parts(comm, parts, jit), strict=True):
+        for f, obj in zip(part, objects, strict=True):
+            compiled[id(f)] = (obj, module, (None, None))
+    original = dolfinx.jit.ffcx_jit
+
+    def hand_over(comm: MPI.Comm, form: Any, *args: Any, **kwargs: Any) -> Any:
+        hit = compiled.get(id(form))
+        return hit if hit is not None else original(comm, form, *args, **kwargs)
+
+    dolfinx.jit.ffcx_jit = hand_over  # dolfinx.fem.form compiles through it: give it ours
+    try:
+        return dolfinx.fem.form(nested, entity_maps=maps)
+    finally:
+        dolfinx.jit.ffcx_jit = original
+
+
+if sys.platform.startswith("win32"):  # pragma: no cover
+    raise ImportError("fenicsbeam.jit: the parallel JIT drives a Unix C compiler")
