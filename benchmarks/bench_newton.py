@@ -3,10 +3,10 @@
 Run: ``.venv/bin/python benchmarks/bench_newton.py [N ...]`` (default 1000 10000).
 Residual and Jacobian assembly, LU factorisation (numeric, the symbolic one reused) and
 the triangular solves (GMRES on the LU-preconditioned system for PETSc's block LU), for
-PETSc's LU (BAIJ) and MUMPS (best of 9 repetitions, warm JIT cache).
+PETSc's LU (BAIJ) with the "mip" and the exact tangent, and MUMPS (best of 9 repetitions,
+warm JIT cache).
 """
 
-import dataclasses
 import math
 import sys
 import time
@@ -21,13 +21,13 @@ from fenicsbeam.scene import Beam, Load, Scene, Section, SolverOptions, Support
 from fenicsbeam.solver import Solver
 
 
-def beam(n: int, linear_solver: str) -> Scene:
+def beam(n: int, linear_solver: str, tangent: str = "mip") -> Scene:
     section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
     return Scene(
         beams=(Beam("b", n, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
         supports=(Support("b", "start", "clamp"),),
         loads=(Load("b", "end", force=(0, 2.0, 0.3)),),
-        solver=dataclasses.replace(SolverOptions(degree=1, steps=1), linear_solver=linear_solver),
+        solver=SolverOptions(degree=1, steps=1, linear_solver=linear_solver, tangent=tangent),  # type: ignore[arg-type]
     )
 
 
@@ -43,12 +43,13 @@ def timed(f, repeat: int = 9) -> float:
 
 def main(sizes: list[int]) -> None:
     print(
-        f"{'elements':>8} {'unknowns':>8} {'LU':>6} {'residual ms':>11} {'jacobian ms':>11} "
+        f"{'elements':>8} {'unknowns':>8} {'LU':>6} {'tangent':>7} {'residual ms':>11} "
+        f"{'jacobian ms':>11} "
         f"{'factor ms':>9} {'solve ms':>8} {'total ms':>8}"
     )
     for n in sizes:
-        for lu in ("petsc", "mumps"):
-            problem = BeamProblem(beam(n, lu), MPI.COMM_SELF)
+        for lu, tangent in (("petsc", "mip"), ("petsc", "exact"), ("mumps", "mip")):
+            problem = BeamProblem(beam(n, lu, tangent), MPI.COMM_SELF)
             solver = Solver(problem)
             problem.set_load_factor(1.0)
             nlp, snes = solver._nlp, solver.snes
@@ -70,8 +71,8 @@ def main(sizes: list[int]) -> None:
             t_sol = timed(lambda: ksp.solve(b, y))  # noqa: B023
             size = x.getSize()
             print(
-                f"{n:>8} {size:>8} {lu:>6} {t_res:>11.1f} {t_jac:>11.1f} {t_fac:>9.1f} "
-                f"{t_sol:>8.1f} {t_res + t_jac + t_fac + t_sol:>8.1f}"
+                f"{n:>8} {size:>8} {lu:>6} {tangent:>7} {t_res:>11.1f} {t_jac:>11.1f} "
+                f"{t_fac:>9.1f} {t_sol:>8.1f} {t_res + t_jac + t_fac + t_sol:>8.1f}"
             )
             assert np.isfinite(y.norm())
 
