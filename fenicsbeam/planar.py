@@ -78,7 +78,7 @@ from fenicsbeam.geometry import (
     lagrange_element,
 )
 from fenicsbeam.joints import KINDS, orthonormal_basis
-from fenicsbeam.problem import ChainProblem, JointState, Strains, _pivot_axes
+from fenicsbeam.problem import ChainProblem, JointState, Strains, _pivot_axes, sum_forms
 from fenicsbeam.scene import Joint, Scene, SceneError, check_scene
 
 __all__ = ["PLANE_TOLERANCE", "PlanarGroup", "PlanarProblem", "Plane", "is_planar", "plane_of"]
@@ -723,31 +723,30 @@ class PlanarProblem(ChainProblem):
         has_force = any(any(ld.force) for ld in free)
         has_moment = any(any(ld.moment) for ld in free)
         has_pivot = any(s.kind == "pivot" for s in scene.supports)
-        energy: Any = None
-        gauge: Any = None
-
-        def add(total: Any, term: Any) -> Any:
-            return term if total is None else total + term
+        energy: list[ufl.Form | None] = []
+        gauge: list[ufl.Form | None] = []
 
         self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
             if has_f:
-                energy = add(energy, -lf * ufl.dot(self.f, g.u_plane) * jac * dx)
+                energy.append(-lf * ufl.dot(self.f, g.u_plane) * jac * dx)
             if has_force:
-                energy = add(energy, -lf * ufl.dot(self.point_force, g.u_plane) * ds)
+                energy.append(-lf * ufl.dot(self.point_force, g.u_plane) * ds)
             if has_moment:  # dead and follower moments about n alike: work M delta theta
-                energy = add(energy, -lf * self.point_moment * g.theta * ds)
+                energy.append(-lf * self.point_moment * g.theta * ds)
             if has_pivot:
-                energy = add(energy, 0.5 * self.pivot_stiffness * g.theta**2 * ds)
+                energy.append(0.5 * self.pivot_stiffness * g.theta**2 * ds)
             density = rot.gauge(g.w)
             if density is not None:
-                gauge = add(gauge, density * self._dx_nodes(i))
+                gauge.append(density * self._dx_nodes(i))
         if scene.joints:
-            energy = add(energy, self._joint_lagrangian())
-        self.other_energy: ufl.Form | None = energy
-        self.energy: ufl.Form = add(sum(self.strain_energy[1:], self.strain_energy[0]), energy)
-        self.gauge: ufl.Form | None = gauge
+            energy.append(self._joint_lagrangian())
+        self.other_energy: ufl.Form | None = sum_forms(energy)
+        total = sum_forms([*self.strain_energy, self.other_energy])
+        assert total is not None
+        self.energy: ufl.Form = total
+        self.gauge: ufl.Form | None = sum_forms(gauge)
         self.virtual_work: list[ufl.Form | None] = [None] * len(self.unknowns)
 
     def _joint_lagrangian(self) -> ufl.Form:
@@ -755,7 +754,7 @@ class PlanarProblem(ChainProblem):
         lf, rot = self.load_factor, self._rot
         present = {name for pj in self._joints for name in pj.springs}
         has_loads = bool(self._joint_loads)
-        total: Any = None
+        total: list[ufl.Form | None] = []
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]
             data = {key: f("+") for key, f in self._slot_data[slot].items()}
@@ -785,8 +784,10 @@ class PlanarProblem(ChainProblem):
                     F = ufl.as_vector([L[3 * side], L[3 * side + 1]])
                     M = L[3 * side + 2]
                     density -= lf * (ufl.dot(F, grp.u_plane(rst)) + M * grp.theta(rst))
-            total = density * self._dS(i) if total is None else total + density * self._dS(i)
-        return total
+            total.append(density * self._dS(i))
+        joints = sum_forms(total)
+        assert joints is not None
+        return joints
 
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0 and the identity rotation. Pivot (eq. 9, axis n): u = 0."""

@@ -29,7 +29,7 @@ on the unknowns instead of a multiplier.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,6 +63,16 @@ Strains = Callable[[ufl.core.expr.Expr], list[tuple[ufl.core.expr.Expr, ufl.core
 
 #: Component of the blocked unknown of (field, index): u (0, i), q (1, i), mu (2,).
 _COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, (1, 3): 6, (2,): 7}
+
+
+def sum_forms(forms: Sequence[ufl.Form | None]) -> ufl.Form | None:
+    """The sum of ``forms`` (``None`` left out) as one form, ``None`` for none.
+
+    ``a + b + c`` would make (and analyse: UFL walks a form's whole expression to list its
+    constants when it is made) a form per ``+``; this makes one.
+    """
+    integrals = [itg for f in forms if f is not None for itg in f.integrals()]
+    return ufl.Form(integrals) if integrals else None
 
 
 def _split(
@@ -272,7 +282,7 @@ class ChainProblem:
         tests = [g.test for g in self.groups] + [
             ufl.TestFunction(m.function_space) for m in self.multipliers
         ]
-        lagrangian = sum(terms[1:], terms[0]) if terms else None
+        lagrangian = sum_forms(terms)
         forms: list[ufl.Form | None] = []
         for f, v, vw in zip(self.unknowns, tests, self.virtual_work, strict=True):
             F = None if lagrangian is None else ufl.derivative(lagrangian, f, v)
@@ -340,8 +350,7 @@ class ChainProblem:
                     Jij = ufl.algorithms.expand_derivatives(Jij)
                     Jij = None if Jij.empty() else Jij
                 if mip and i == j and i < len(self.groups):
-                    tangent = self._strain_tangent(i)
-                    Jij = tangent if Jij is None else Jij + tangent
+                    Jij = sum_forms([Jij, self._strain_tangent(i)])
                 row.append(Jij)
             blocks.append(row)
         return blocks
@@ -693,12 +702,9 @@ class BeamProblem(ChainProblem):
     def _define_forms(self) -> None:
         """Energy (eq. 5, the dead loads, the joints), the gauge, the moments' work."""
         scene, lf, jac = self.scene, self.load_factor, self.jac
-        energy: ufl.Form | None = None
-        gauge: ufl.Form | None = None
-        work: list[list[ufl.Form]] = [[] for _ in self.groups]
-
-        def add(total: ufl.Form | None, term: ufl.Form) -> ufl.Form:
-            return term if total is None else total + term
+        energy: list[ufl.Form | None] = []
+        gauge: list[ufl.Form | None] = []
+        work: list[list[ufl.Form | None]] = [[] for _ in self.groups]
 
         has_f = any(any(b.force_per_length) for b in scene.beams)
         free_loads = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_end_map]
@@ -709,14 +715,14 @@ class BeamProblem(ChainProblem):
         self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
-            gauge = add(gauge, g.mu * (ufl.dot(g.q_local, g.q_local) - 1) * self._dx_nodes(i))
+            gauge.append(g.mu * (ufl.dot(g.q_local, g.q_local) - 1) * self._dx_nodes(i))
             if has_f:
-                energy = add(energy, -lf * ufl.dot(self.f, g.u) * jac * dx)
+                energy.append(-lf * ufl.dot(self.f, g.u) * jac * dx)
             if has_force:
-                energy = add(energy, -lf * ufl.dot(self.point_force, g.u) * ds)
+                energy.append(-lf * ufl.dot(self.point_force, g.u) * ds)
             if has_pivot_spring:
                 phi = 2 * ufl.atan2(g.q_local[3], g.q_local[0])
-                energy = add(energy, 0.5 * self.pivot_stiffness * phi**2 * ds)
+                energy.append(0.5 * self.pivot_stiffness * phi**2 * ds)
             if has_dead:
                 work[i].append(lf * ufl.dot(self.dead_moment, kin.spatial_spin(g.q, g.dq)) * ds)
             if has_follower:
@@ -724,25 +730,24 @@ class BeamProblem(ChainProblem):
                     lf * ufl.dot(self.follower_moment, kin.material_spin(g.q, g.dq)) * ds
                 )
         if scene.joints:
-            energy = add(energy, self._joint_lagrangian(work))
-        assert gauge is not None
-        self.other_energy: ufl.Form | None = energy
-        self.energy: ufl.Form = sum(self.strain_energy[1:], self.strain_energy[0])
-        if energy is not None:
-            self.energy += energy
-        self.gauge: ufl.Form | None = gauge
+            energy.append(self._joint_lagrangian(work))
+        self.other_energy: ufl.Form | None = sum_forms(energy)
+        total = sum_forms([*self.strain_energy, self.other_energy])
+        assert total is not None
+        self.energy: ufl.Form = total
+        self.gauge: ufl.Form | None = sum_forms(gauge)
         self.virtual_work: list[ufl.Form | None] = [
-            sum(w[1:], w[0]) if w else None for w in work
+            sum_forms(w) for w in work
         ] + [None] * len(self.multipliers)
 
-    def _joint_lagrangian(self, work: list[list[ufl.Form]]) -> ufl.Form:
+    def _joint_lagrangian(self, work: list[list[ufl.Form | None]]) -> ufl.Form:
         """Constraints lambda . g, springs Q and joint-vertex loads, MODEL.md eqs. (12)-(37)."""
         scene, lf = self.scene, self.load_factor
         # every spring law of the kinds present, even at zero stiffness: the soft-joint
         # homotopy of the solver stiffens them temporarily without recompiling
         present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
         has_loads = bool(self._joint_loads)
-        total: ufl.Form | None = None
+        total: list[ufl.Form | None] = []
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]
             data = {key: f("+") for key, f in self._slot_data[slot].items()}
@@ -779,9 +784,10 @@ class BeamProblem(ChainProblem):
                     work[a if side == 0 else b].append(
                         lf * (ufl.dot(Md, spin) + ufl.dot(Mf, body)) * self._dS(i)
                     )
-            total = density * self._dS(i) if total is None else total + density * self._dS(i)
-        assert total is not None
-        return total
+            total.append(density * self._dS(i))
+        joints = sum_forms(total)
+        assert joints is not None
+        return joints
 
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0, q = 1, mu = 0. Pivot (eq. 9): u = 0, q1 = q2 = 0 in ``B``."""
