@@ -140,6 +140,7 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
     root = Path(jit["cache_dir"])
     done: dict[int, tuple[list[Any], Any]] = {}
     running: list[tuple[int, _Build]] = []
+    waiting: _Build | None = None  # generated, not yet started
     workers = max(1, os.cpu_count() or 1)
     try:
         for k, part in enumerate(parts):
@@ -153,22 +154,28 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
                 continue
             try:  # (code generation goes on while earlier compilers run)
                 build = _start(part, name, names, cache_dir, options, jit)
-            except Exception:
+            except BaseException:  # (Ctrl-C too: a C file left behind is a lock)
                 c_file = cache_dir / f"{name}.c"
                 os.replace(c_file, c_file.with_suffix(".c.failed"))
                 raise
+            waiting = build
             while len(running) >= workers:
                 j, oldest = running.pop(0)
                 done[j] = _finish(oldest)
             running.append((k, _launch(build)))
-        for j, build in running:
+            waiting = None
+        while running:
+            j, build = running.pop(0)
             done[j] = _finish(build)
-        running.clear()
-    finally:
-        for _, build in running:  # an error elsewhere: stop the compilers left
+    finally:  # an error on the way: stop the compilers left, free their modules
+        for build in [b for _, b in running] + ([waiting] if waiting is not None else []):
             if build.process is not None:
                 build.process.kill()
                 build.process.wait()
+            c_file = build.cache_dir / f"{build.name}.c"
+            if c_file.exists():
+                os.replace(c_file, c_file.with_suffix(".c.failed"))
+            c_file.with_suffix(".o").unlink(missing_ok=True)
     return [done[k] for k in range(len(parts))]
 
 

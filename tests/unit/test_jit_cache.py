@@ -55,3 +55,25 @@ def test_kernels_leave_subnormals_alone(tmp_path, monkeypatch):
     assert any(p.suffix == ".so" for p in tmp_path.rglob("*"))
     tiny = np.float64(1e-310)  # subnormal
     assert tiny * np.float64(1.0) > 0.0
+
+
+def test_a_failed_compile_says_why_and_the_next_run_compiles(tmp_path, monkeypatch):
+    """A C compiler that fails: the error names the module and the command; the C file is set
+    aside (``.c.failed``, FFCx's convention) so that the next run compiles it afresh."""
+    import sysconfig
+
+    import fenicsbeam.jit
+
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    real = sysconfig.get_config_var
+
+    def broken(name: str):
+        return "false" if name == "CC" else real(name)  # a "compiler" that always fails
+
+    monkeypatch.setattr(fenicsbeam.jit.sysconfig, "get_config_var", broken)
+    with pytest.raises(RuntimeError, match=r"JIT: the C compiler failed on libffcx_forms_\w+\.c"):
+        solve(chain(1.3, 3, 2.0, 0.5, 1.0, 0.0))
+    assert any(p.name.endswith(".c.failed") for p in tmp_path.rglob("*"))
+    monkeypatch.setattr(fenicsbeam.jit.sysconfig, "get_config_var", real)
+    _, report = solve(chain(1.3, 3, 2.0, 0.5, 1.0, 0.0))
+    assert report.converged
