@@ -619,8 +619,9 @@ class BeamProblem(ChainProblem):
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
 
         u, q_local, mu = _split(w)
-        q, r, R, Gamma, K = self._kinematics(ref, w)
-        Lambda = R * kin.rotation_matrix(ref.q0)
+        Lambda0 = kin.rotation_matrix(ref.q0)
+        q, r, R, Gamma, K = self._kinematics(ref, Lambda0, w)
+        Lambda = R * Lambda0
         N = ufl.as_vector([self.C_N[i] * Gamma[i] for i in range(3)])
         M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
         v = ufl.TestFunction(W)
@@ -635,7 +636,7 @@ class BeamProblem(ChainProblem):
         own = pairs(Gamma, K)
 
         def strains(x: ufl.core.expr.Expr) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
-            return own if x is w else pairs(*self._kinematics(ref, x)[3:])
+            return own if x is w else pairs(*self._kinematics(ref, Lambda0, x)[3:])
 
         return BeamGroup(
             group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
@@ -644,7 +645,9 @@ class BeamProblem(ChainProblem):
             dx=self._dx(group.index), test=v, dq=dq, strains=strains,
         )  # fmt: skip
 
-    def _kinematics(self, ref: ReferenceFields, w: ufl.core.expr.Expr) -> tuple[Any, ...]:
+    def _kinematics(
+        self, ref: ReferenceFields, Lambda0: ufl.core.expr.Expr, w: ufl.core.expr.Expr
+    ) -> tuple[Any, ...]:
         """(q, r, R, Gamma, K) of an unknown ``w`` of a group's space (MODEL.md eqs. 3-4).
 
         Lambda = R(q) Lambda0 with Lambda0 = R(q0) data, so Gamma = Lambda0^T (R^T r' - r0')
@@ -655,7 +658,6 @@ class BeamProblem(ChainProblem):
         q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
         r = ref.r0 + u
         R = kin.rotation_matrix(q)
-        Lambda0 = kin.rotation_matrix(ref.q0)
         Gamma = Lambda0.T * (R.T * self.d_ds(r) - self.d_ds(ref.r0))
         K = Lambda0.T * kin.material_curvature(q, self.d_ds(q))
         return q, r, R, Gamma, K
