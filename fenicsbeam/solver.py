@@ -135,11 +135,15 @@ class Solver:
         if len(F) == 1:  # a single block: plain forms, block-sparse (8 x 8 node blocks)
             F, J, unknowns, kind = F[0], J[0][0], unknowns[0], "baij"
         # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
-        # own, the rest in one: their C compilers run side by side
+        # own, then the residuals, then the other blocks: their C compilers run side by
+        # side, and the last, smallest module leaves little compiling after the code
+        # generation (a cold three-link arm: 9.5 s against 10.3 s with one rest module)
         blocks = [J] if kind == "baij" else [J[i][i] for i in range(len(problem.groups))]
         big = [b for b in blocks if b is not None]
         rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
-        parts = [p for p in [*([b] for b in big), rest] if p]
+        residuals = jit_forms.leaves(F)
+        blocks_left = [f for f in rest if all(f is not r for r in residuals)]
+        parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
         self.F, self.J = jit_forms.forms([F, J], parts, jit, maps, problem.beam_mesh.comm)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
