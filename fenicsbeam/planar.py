@@ -823,16 +823,6 @@ class PlanarProblem(ChainProblem):
         dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(local, dtype=np.int32))
         return dolfinx.fem.dirichletbc(np.float64(0.0), dofs, V)
 
-    def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
-        self.stops: dict[int, float] = {}
-        self._multiplier_bc_index: dict[tuple[int, int], int] = {}
-        bcs: list[dolfinx.fem.DirichletBC] = []
-        for slot in range(len(self.multipliers)):
-            for c in range(3):
-                self._multiplier_bc_index[(slot, c)] = len(self.bcs) + len(bcs)
-                bcs.append(self._inactive_multiplier_bc(slot, c))
-        return bcs
-
     def set_stop(self, joint: int, offset: float | None) -> None:
         """Touch an end stop (slide held at ``offset``) or release it (``None``). Collective."""
         site = self.beam_mesh.joints[joint]

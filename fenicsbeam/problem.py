@@ -266,8 +266,20 @@ class ChainProblem:
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         raise NotImplementedError
 
-    def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
+    def _inactive_multiplier_bc(self, slot: int, c: int) -> dolfinx.fem.DirichletBC:
+        """Zero on component ``c`` of the slot's multipliers where no joint has it (now)."""
         raise NotImplementedError
+
+    def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
+        """Multipliers of the constraints a joint does not have (now) are held at zero."""
+        self.stops: dict[int, float] = {}
+        self._multiplier_bc_index: dict[tuple[int, int], int] = {}
+        bcs: list[dolfinx.fem.DirichletBC] = []
+        for slot, lam in enumerate(self.multipliers):
+            for c in range(lam.function_space.dofmap.index_map_bs):
+                self._multiplier_bc_index[(slot, c)] = len(self.bcs) + len(bcs)
+                bcs.append(self._inactive_multiplier_bc(slot, c))
+        return bcs
 
     def residual(self, *, strain: bool = True) -> list[ufl.Form | None]:
         """Stationarity of the Lagrangian minus the moments' virtual work: MODEL.md [P].
@@ -839,17 +851,6 @@ class BeamProblem(ChainProblem):
         dofs = self._multiplier_dofs(slot, c, inactive)
         space = self.multipliers[slot].function_space.sub(c)
         return dolfinx.fem.dirichletbc(np.float64(0.0), dofs, space)
-
-    def _define_inactive_multipliers(self) -> list[dolfinx.fem.DirichletBC]:
-        """Multipliers of the constraints a joint does not have (now) are held at zero."""
-        self.stops: dict[int, float] = {}
-        self._multiplier_bc_index: dict[tuple[int, int], int] = {}
-        bcs: list[dolfinx.fem.DirichletBC] = []
-        for slot in range(len(self.multipliers)):
-            for c in range(6):
-                self._multiplier_bc_index[(slot, c)] = len(self.bcs) + len(bcs)
-                bcs.append(self._inactive_multiplier_bc(slot, c))
-        return bcs
 
     def set_stop(self, joint: int, offset: float | None) -> None:
         """Touch an end stop (slide held at ``offset``) or release it (``None``). Collective.

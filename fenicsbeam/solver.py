@@ -280,13 +280,8 @@ class Solver:
         step (so the answer does not depend on the steps) and no dependence on how good
         the predictor was.
         """
-        problem = self.problem
-        problem.set_load_factor(1.0)
-        x, b = self._nlp.x, self._nlp.b
-        dolfinx.fem.petsc.assign(self._nlp.u, x)
-        self.snes.computeFunction(x, b)
-        problem.set_load_factor(0.0)
-        scale = float(b.norm())  # type: ignore[arg-type]
+        scale = self._residual_norm(1.0)
+        self.problem.set_load_factor(0.0)
         return scale if scale > 0 else 1.0
 
     def _residual_norm(self, load_factor: float) -> float:
