@@ -5,7 +5,8 @@ Run: ``.venv/bin/python benchmarks/bench_planar.py [elements]`` (default 1000).
 Cases: the elastica PL^2/EI = 10 on ``elements`` P2 elements (10 load steps), and the
 report's two-beam chain (``meshes/report_chain.toml``) with its tip force in the hinge's
 plane. Formulations: ``BeamProblem`` (3D, 8 unknowns per node), ``PlanarProblem`` with
-``rotation="quaternion"`` (5) and ``"angle"`` (3). Each is run twice in a fresh process
+``rotation="half-angle"`` (3, the default: the 3D discretisation), ``"quaternion"`` (5, the
+same) and ``"angle"`` (3, the angle interpolated). Each is run twice in a fresh process
 on a fresh ``FENICSBEAM_CACHE_DIR``: the first run's compile time is the cold one, the
 second run (warm cache) gives the rest. One Newton iteration = residual + Jacobian +
 numeric LU + triangular solves at the converged state (mean of 5).
@@ -21,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-FORMULATIONS = ("3d", "quaternion", "angle")
+FORMULATIONS = ("3d", "half-angle", "quaternion", "angle")
 
 
 def scene(case: str, elements: int):

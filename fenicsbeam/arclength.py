@@ -67,8 +67,9 @@ class ArcLength:
         values[:] = 0.0
         size, displacement, rotation = problem.node_layout
         offset = 0
-        for g in problem.groups:
-            n = g.W.dofmap.index_map.size_local * g.W.dofmap.index_map_bs
+        for f in problem.unknowns[: len(problem.groups)]:
+            V = f.function_space
+            n = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
             block = values[offset : offset + n].reshape(-1, size)
             block[:, displacement] = 1.0 / length
             block[:, rotation] = 1.0
@@ -247,6 +248,7 @@ class ArcLength:
         self.x.ghostUpdate(addv=insert, mode=forward)
         unknowns: Any = self.solver._nlp.u
         dolfinx.fem.petsc.assign(self.x, unknowns)  # type: ignore[arg-type]
+        self.solver.problem.sync()
 
     def _finish_step(
         self,

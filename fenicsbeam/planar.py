@@ -78,7 +78,15 @@ from fenicsbeam.geometry import (
     lagrange_element,
 )
 from fenicsbeam.joints import KINDS, orthonormal_basis
-from fenicsbeam.problem import ChainProblem, JointState, Strains, _pivot_axes, sum_forms
+from fenicsbeam.problem import (
+    ChainProblem,
+    JointState,
+    Strains,
+    StressPredictor,
+    _pivot_axes,
+    sum_forms,
+)
+from fenicsbeam.reduced import HalfAnglePredictor, half_angle_nodes
 from fenicsbeam.scene import Joint, Scene, SceneError, check_scene
 
 __all__ = ["PLANE_TOLERANCE", "PlanarGroup", "PlanarProblem", "Plane", "is_planar", "plane_of"]
@@ -298,8 +306,11 @@ class _Angle:
 
     name = "angle"
     size = 3
-    #: values of the unknowns in the reference configuration, and at a clamp
+    #: values of the form unknowns in the reference configuration, and at a clamp
     identity = {0: 0.0, 1: 0.0, 2: 0.0}
+    #: Newton's unknowns per node, and their reference values
+    nodes = 3
+    nodal_identity = identity
 
     def cos_sin(self, w: Any) -> tuple[Any, Any]:
         return ufl.cos(w[2]), ufl.sin(w[2])
@@ -333,6 +344,8 @@ class _Quaternion:
     name = "quaternion"
     size = 5
     identity = {0: 0.0, 1: 0.0, 2: 1.0, 3: 0.0, 4: 0.0}
+    nodes = 5
+    nodal_identity = identity
 
     def cos_sin(self, w: Any) -> tuple[Any, Any]:
         c, s = w[2], w[3]
@@ -364,7 +377,32 @@ class _Quaternion:
         return 0.5 * (cp * cc + sp * sc)
 
 
-_ROTATIONS: dict[str, _Angle | _Quaternion] = {"angle": _Angle(), "quaternion": _Quaternion()}
+class _HalfAngle(_Quaternion):
+    """Newton on the nodal angles (u1, u2, theta); the forms on (u1, u2, c, s).
+
+    The quaternion (c, s n) is interpolated from the nodal unit pairs (cos theta/2, sin
+    theta/2) (:mod:`fenicsbeam.reduced`): the 3D discretisation, without a gauge.
+    """
+
+    name = "half-angle"
+    size = 4
+    identity = {0: 0.0, 1: 0.0, 2: 1.0, 3: 0.0}
+    nodes = 3
+    nodal_identity = {0: 0.0, 1: 0.0, 2: 0.0}
+
+    def gauge(self, w: Any) -> Any:
+        return None
+
+    def half_angle(self, node: FloatArray) -> tuple[float, float]:
+        """Of the nodal unknowns (u1, u2, theta)."""
+        return float(np.cos(node[2] / 2)), float(np.sin(node[2] / 2))
+
+
+_ROTATIONS: dict[str, _Angle | _Quaternion] = {
+    "angle": _Angle(),
+    "quaternion": _Quaternion(),
+    "half-angle": _HalfAngle(),
+}
 
 
 # -- joints in the plane --------------------------------------------------------------------
@@ -442,8 +480,11 @@ class PlanarGroup:
 
     Attributes:
         group: its mesh and maps.
-        W: space of the unknowns per node: (u1, u2, theta) or (u1, u2, c, s, mu).
-        w: the unknown function.
+        W: space of the forms' unknowns per node: (u1, u2, theta), (u1, u2, c, s, mu) or
+            (u1, u2, c, s) (``"half-angle"``).
+        w: the forms' unknown function.
+        unknown: what Newton solves for: ``w``, or the nodal (u1, u2, theta) from which
+            ``"half-angle"`` sets ``w`` (:meth:`PlanarProblem.sync`).
         reference: 3D reference position and frame fields.
         rho0: reference half-angle pair of the tangent in the plane basis, shape (2,):
             the tangent is t0 = (c0^2 - s0^2, 2 c0 s0) / (c0^2 + s0^2).
@@ -480,6 +521,7 @@ class PlanarGroup:
     dx: ufl.Measure
     test: ufl.Argument
     strains: Strains
+    unknown: dolfinx.fem.Function
 
 
 class PlanarProblem(ChainProblem):
@@ -488,8 +530,10 @@ class PlanarProblem(ChainProblem):
     Args:
         scene: a planar scene (:func:`is_planar`).
         comm: communicator to distribute the beams over.
-        rotation: ``"angle"`` (3 unknowns per node) or ``"quaternion"`` (5, the 3D
-            discretisation restricted to the plane: the same answers as ``BeamProblem``).
+        rotation: ``"half-angle"`` (3 unknowns per node, the 3D discretisation restricted
+            to the plane: the same answers as ``BeamProblem``), ``"quaternion"`` (the same
+            with the quaternion's 2 components and its gauge: 5) or ``"angle"`` (3, the
+            angle interpolated: the same limit as h -> 0).
 
     Attributes:
         scene: the description solved.
@@ -513,11 +557,13 @@ class PlanarProblem(ChainProblem):
         scene: Scene,
         comm: MPI.Comm = MPI.COMM_WORLD,
         *,
-        rotation: Literal["angle", "quaternion"] = "angle",
+        rotation: Literal["half-angle", "angle", "quaternion"] = "half-angle",
     ):
         """Build the discretisation of ``scene`` on ``comm`` (collective)."""
         if rotation not in _ROTATIONS:
-            raise ValueError(f"rotation must be 'angle' or 'quaternion', got {rotation!r}")
+            raise ValueError(
+                f"rotation must be 'half-angle', 'angle' or 'quaternion', got {rotation!r}"
+            )
         self.scene = scene
         self.plane = plane_of(scene)  # checks first: before any collective call
         _pivot_axes(scene)
@@ -625,6 +671,10 @@ class PlanarProblem(ChainProblem):
         w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
         for c, value in rot.identity.items():  # the reference configuration
             w.x.array.reshape(-1, rot.size)[:, c] = value
+        unknown = w
+        if rot.nodes != rot.size:  # Newton on the nodal angles, in their own space
+            W3 = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (rot.nodes,)))
+            unknown = dolfinx.fem.Function(W3, name=f"nodal_unknowns_{group.index}")
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
         rho0 = self._reference_half_angles(ref, degree)
 
@@ -663,7 +713,7 @@ class PlanarProblem(ChainProblem):
         nn = ufl.outer(n3, n3)
         skew = ufl.as_matrix([[0, -n3[2], n3[1]], [n3[2], 0, -n3[0]], [-n3[1], n3[0], 0]])
         R3 = nn + cos * (ufl.Identity(3) - nn) + sin * skew
-        if rot.name == "quaternion":
+        if rot.name != "angle":
             q3 = ufl.as_vector([w[2], *(w[3] * n3)])
             theta = rot.angle(w)
         else:
@@ -678,6 +728,7 @@ class PlanarProblem(ChainProblem):
             K=ufl.as_vector([nu[0] * kappa, nu[1] * kappa, 0 * kappa]),
             n=force, m=C[2] * kappa * n3, strain_energy_density=w_density,
             dx=self._dx(group.index), test=ufl.TestFunction(W), strains=strains,
+            unknown=unknown,
         )  # fmt: skip
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
@@ -800,13 +851,13 @@ class PlanarProblem(ChainProblem):
                 v = bm.end_vertices.get((b, s.at))
                 in_group = bm.beam_group[b] == g.group.index and v is not None
                 vertices = [int(g.group.vertex_to_sub[v])] if in_group and v is not None else []
-                comps = list(rot.identity) if s.kind == "clamp" else [0, 1]
+                comps = list(rot.nodal_identity) if s.kind == "clamp" else [0, 1]
                 for c in comps:
                     fixed.setdefault(c, []).extend(vertices)
             for c, vertices in sorted(fixed.items()):
-                V = g.W.sub(c)
+                V = g.unknown.function_space.sub(c)
                 dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
-                bcs.append(dolfinx.fem.dirichletbc(np.float64(rot.identity[c]), dofs, V))
+                bcs.append(dolfinx.fem.dirichletbc(np.float64(rot.nodal_identity[c]), dofs, V))
         return bcs
 
     def _inactive_multiplier_bc(self, slot: int, c: int) -> dolfinx.fem.DirichletBC:
@@ -874,18 +925,49 @@ class PlanarProblem(ChainProblem):
     def node_layout(self) -> tuple[int, slice, slice]:
         """Components per node of a group's unknown, and which are displacement, rotation.
 
-        ``(3, 0:2, 2:3)`` for ``"angle"``, ``(5, 0:2, 2:4)`` for ``"quaternion"`` (the 3D
-        problem's would be ``(8, 0:3, 3:7)``).
+        ``(3, 0:2, 2:3)`` for ``"half-angle"`` and ``"angle"``, ``(5, 0:2, 2:4)`` for
+        ``"quaternion"`` (the 3D problem's would be ``(8, 0:3, 3:7)``).
         """
-        return self._rot.size, slice(0, 2), slice(2, 2 if self._rot.size == 3 else 4)
+        size = self._rot.nodes
+        return size, slice(0, 2), slice(2, 3 if size == 3 else 4)
 
     def reference_unknowns(self) -> list[FloatArray]:
         """Arrays of every unknown in the reference configuration (no multipliers)."""
         arrays = [np.zeros_like(f.x.array) for f in self.unknowns]
         for a in arrays[: len(self.groups)]:
-            for c, value in self._rot.identity.items():
-                a.reshape(-1, self._rot.size)[:, c] = value
+            for c, value in self._rot.nodal_identity.items():
+                a.reshape(-1, self._rot.nodes)[:, c] = value
         return arrays
+
+    @property
+    def unknowns(self) -> list[dolfinx.fem.Function]:
+        """What Newton solves for: the groups' (nodal) unknowns, then the joint multipliers."""
+        return [g.unknown for g in self.groups] + self.multipliers
+
+    @property
+    def reduced(self) -> bool:
+        """The forms are written on other functions than Newton's unknowns (``"half-angle"``)."""
+        return self._rot.nodes != self._rot.size
+
+    @property
+    def predictor(self) -> StressPredictor:
+        """The ``"mip"`` tangent's iterates, made on first use.
+
+        :class:`~fenicsbeam.reduced.HalfAnglePredictor` for ``"half-angle"``.
+        """
+        if "_predictor" not in self.__dict__:
+            if self.reduced and self.uses_mip:
+                nodal = [g.unknown for g in self.groups]
+                self._predictor = HalfAnglePredictor(nodal, [g.w for g in self.groups])
+            else:
+                return super().predictor
+        return self._predictor
+
+    def sync(self) -> None:
+        """Set the forms' (u1, u2, c, s) from the nodal (u1, u2, theta) (``"half-angle"``)."""
+        if self.reduced:
+            for g in self.groups:
+                half_angle_nodes(g.unknown.x.array, g.w.x.array)
 
     def active_constraints(self) -> int:
         """Number of active equality constraints (collective: global sizes).
@@ -909,7 +991,8 @@ class PlanarProblem(ChainProblem):
         """Unknowns, 3D position and 3D reference quaternion at a local parent vertex."""
         g = self.groups[self.beam_mesh.beam_group[beam]]
         v = int(g.group.vertex_to_sub[vertex])
-        node = g.w.x.array.reshape(-1, self._rot.size)[_vertex_dofs(g.W, v)[0]]
+        V = g.unknown.function_space
+        node = g.unknown.x.array.reshape(-1, self._rot.nodes)[_vertex_dofs(V, v)[0]]
         d = _vertex_dofs(g.reference.r0.function_space, v)[0]
         r0 = g.reference.r0.x.array.reshape(-1, 3)[d]
         q0 = g.reference.q0.x.array.reshape(-1, 4)[d]

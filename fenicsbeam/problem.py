@@ -296,7 +296,7 @@ class ChainProblem:
         ]
         lagrangian = sum_forms(terms)
         forms: list[ufl.Form | None] = []
-        for f, v, vw in zip(self.unknowns, tests, self.virtual_work, strict=True):
+        for f, v, vw in zip(self.form_unknowns, tests, self.virtual_work, strict=True):
             F = None if lagrangian is None else ufl.derivative(lagrangian, f, v)
             forms.append(vw if F is None and vw is None else F if vw is None else F - vw)
         return forms
@@ -352,7 +352,7 @@ class ChainProblem:
         blocks: list[list[ufl.Form | None]] = []
         for i, Fi in enumerate(F):
             row: list[ufl.Form | None] = []
-            for j, f in enumerate(self.unknowns):
+            for j, f in enumerate(self.form_unknowns):
                 if coupled is not None and (i, j) not in coupled:
                     row.append(None)
                     continue
@@ -366,6 +366,28 @@ class ChainProblem:
                 row.append(Jij)
             blocks.append(row)
         return blocks
+
+    def mip_residual(self, F: list[ufl.Form | None]) -> list[ufl.Form | None]:
+        r"""The residual with the ``"mip"`` tangent's predicted stresses (one form per block).
+
+        The beams' strain energy contributes :math:`\int \hat\sigma\cdot d\varepsilon[\delta]`
+        (see :meth:`jacobian`) instead of :math:`\int C\varepsilon\cdot d\varepsilon[\delta]`;
+        the multipliers' rows are those of ``F`` (:meth:`residual`'s). The reduced Newton
+        matrix of the planar ``"half-angle"`` problem takes its second-derivative term of
+        the nodal map from it (:mod:`fenicsbeam.reduced`), so that large strains of an
+        iterate do not enter it.
+        """
+        G = len(self.groups)
+        other = self.residual(strain=False)
+        work = []
+        for i, g in enumerate(self.groups):
+            previous, step = self.predictor.previous[i], self.predictor.step[i]
+            density: Any = 0
+            for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True):
+                predicted = C * (e_k + ufl.derivative(e_k, previous, step))
+                density += predicted * ufl.derivative(e, g.w, g.test)
+            work.append(sum_forms([other[i], density * self.jac * g.dx]))
+        return work + F[G:]
 
     def _strain_tangent(self, i: int) -> ufl.Form:
         """The strain energy's block of the ``"mip"`` tangent of group ``i``."""
@@ -485,9 +507,22 @@ class ChainProblem:
         return any(s.kind == "pivot" and s.stiffness < limit for s in self.scene.supports)
 
     @property
-    def unknowns(self) -> list[dolfinx.fem.Function]:
-        """Every unknown function: the groups' then the joint multipliers'."""
+    def form_unknowns(self) -> list[dolfinx.fem.Function]:
+        """The functions the forms are written on: the groups' ``w``, the multipliers."""
         return [g.w for g in self.groups] + self.multipliers
+
+    @property
+    def unknowns(self) -> list[dolfinx.fem.Function]:
+        """What Newton solves for (here :attr:`form_unknowns`), block by block."""
+        return self.form_unknowns
+
+    @property
+    def reduced(self) -> bool:
+        """Newton's unknowns differ from the forms' (see :mod:`fenicsbeam.reduced`)."""
+        return False
+
+    def sync(self) -> None:
+        """Update the forms' unknowns after Newton's changed (nothing to do here)."""
 
     def set_load_factor(self, value: float) -> None:
         """Scale every load by ``value`` (0: reference configuration, 1: full load)."""
@@ -750,9 +785,9 @@ class BeamProblem(ChainProblem):
         assert total is not None
         self.energy: ufl.Form = total
         self.gauge: ufl.Form | None = sum_forms(gauge)
-        self.virtual_work: list[ufl.Form | None] = [
-            sum_forms(w) for w in work
-        ] + [None] * len(self.multipliers)
+        self.virtual_work: list[ufl.Form | None] = [sum_forms(w) for w in work] + [None] * len(
+            self.multipliers
+        )
 
     def _joint_lagrangian(self, work: list[list[ufl.Form | None]]) -> ufl.Form:
         """Constraints lambda . g, springs Q and joint-vertex loads, MODEL.md eqs. (12)-(37)."""

@@ -223,10 +223,12 @@ class SolverOptions:
         max_steps: arc-length steps allowed before the full load must be reached.
         formulation: ``"auto"`` (the planar problem of :mod:`fenicsbeam.planar` when the
             scene is planar and no ``stability`` is asked for, the 3D one otherwise: same
-            answers), ``"3d"``, ``"planar"`` (quaternion about the normal: 5 unknowns per
-            node, the 3D answers to round-off; an error names what is not planar) or
-            ``"planar-angle"`` (the rotation angle: 3 unknowns per node, the same limit as
-            h -> 0, more accurate at equal elements).
+            answers), ``"3d"``, ``"planar"`` (the nodal angle, the quaternion interpolated
+            from its half-angles: 3 unknowns per node, the 3D answers to round-off; an error
+            names what is not planar), ``"planar-quaternion"`` (the quaternion about the
+            normal and its gauge: 5 per node, the same answers) or ``"planar-angle"`` (the
+            angle interpolated: 3 per node, the same limit as h -> 0, more accurate at equal
+            elements).
         stability: after each converged step, count the negative eigenvalues of the
             stiffness restricted to the constraints (the inertia of an LDL^T factorisation);
             a change marks a limit or bifurcation point.
@@ -250,7 +252,7 @@ class SolverOptions:
     path: Literal["load", "arclength"] = "load"
     max_steps: int = 500
     stability: bool = False
-    formulation: Literal["auto", "3d", "planar", "planar-angle"] = "auto"
+    formulation: Literal["auto", "3d", "planar", "planar-quaternion", "planar-angle"] = "auto"
     tangent: Literal["mip", "exact"] = "mip"
 
 
@@ -567,7 +569,12 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
         table,
         where,
         optional=(
-            *_SOLVER_INTS, *_SOLVER_FLOATS, "linear_solver", "path", "stability", "formulation",
+            *_SOLVER_INTS,
+            *_SOLVER_FLOATS,
+            "linear_solver",
+            "path",
+            "stability",
+            "formulation",
             "tangent",
         ),
     )
@@ -587,8 +594,9 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
         options["path"] = _choice(table["path"], where, "path", ("load", "arclength"))
     if "formulation" in table:
         options["formulation"] = _choice(
-            table["formulation"], where, "formulation", ("auto", "3d", "planar", "planar-angle")
-        )
+            table["formulation"], where, "formulation",
+            ("auto", "3d", "planar", "planar-quaternion", "planar-angle"),
+        )  # fmt: skip
     if "tangent" in table:
         options["tangent"] = _choice(table["tangent"], where, "tangent", ("mip", "exact"))
     if "stability" in table:

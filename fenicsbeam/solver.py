@@ -28,6 +28,7 @@ from fenicsbeam import jit as jit_forms
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
+from fenicsbeam.reduced import ReducedNonlinearProblem
 from fenicsbeam.scene import Scene
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
@@ -131,20 +132,27 @@ class Solver:
         jit = jit_options()
         maps = problem.entity_maps
         unknowns: Any = problem.unknowns
+        # the reduced matrix's nodal-map term, from the predicted stresses (reduced.py)
+        F_mip: Any = problem.mip_residual(F) if problem.reduced and problem.uses_mip else []
         kind: str | None = "mpi"
         if len(F) == 1:  # a single block: plain forms, block-sparse (8 x 8 node blocks)
-            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], "baij"
+            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], None if problem.reduced else "baij"
+            F_mip = F_mip[0] if F_mip else []
         # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
         # own, then the residuals, then the other blocks: their C compilers run side by
         # side, and the last, smallest module leaves little compiling after the code
         # generation (a cold three-link arm: 9.5 s against 10.3 s with one rest module)
-        blocks = [J] if kind == "baij" else [J[i][i] for i in range(len(problem.groups))]
+        single = kind != "mpi"
+        blocks = [J] if single else [J[i][i] for i in range(len(problem.groups))]
         big = [b for b in blocks if b is not None]
         rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
         residuals = jit_forms.leaves(F)
         blocks_left = [f for f in rest if all(f is not r for r in residuals)]
+        residuals += [f for f in jit_forms.leaves(F_mip) if all(f is not r for r in residuals)]
         parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
-        self.F, self.J = jit_forms.forms([F, J], parts, jit, maps, problem.beam_mesh.comm)
+        self.F, self.J, F_mip = jit_forms.forms(
+            [F, J, F_mip], parts, jit, maps, problem.beam_mesh.comm
+        )
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
         # tolerances: see _convergence_test, which replaces SNES's own test
@@ -159,17 +167,29 @@ class Solver:
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
-        self._nlp = dolfinx.fem.petsc.NonlinearProblem(
-            self.F,
-            unknowns,
-            J=self.J,
-            bcs=problem.bcs,
-            kind=kind,
-            petsc_options_prefix=self.prefix,
-            petsc_options=options,
-        )
+        self._nlp: Any
+        if problem.reduced:  # Newton on the nodal angles (planar "half-angle")
+            predictor = problem.predictor
+            self._nlp = ReducedNonlinearProblem(
+                self.F, self.J, problem.unknowns, problem.form_unknowns, bcs=problem.bcs,
+                sync=problem.sync, before_jacobian=predictor.advance, kind=kind,
+                F_tangent=F_mip or None,
+                petsc_options_prefix=self.prefix, petsc_options=options,
+            )  # fmt: skip
+            load_factor = problem.load_factor
+            self._nlp.load_factor = lambda: float(load_factor.value)
+        else:
+            self._nlp = dolfinx.fem.petsc.NonlinearProblem(
+                self.F,
+                unknowns,
+                J=self.J,
+                bcs=problem.bcs,
+                kind=kind,
+                petsc_options_prefix=self.prefix,
+                petsc_options=options,
+            )
         self.snes = self._nlp.solver
-        if problem.uses_mip:
+        if problem.uses_mip and not problem.reduced:
             self._predict_stresses()
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
@@ -300,7 +320,7 @@ class Solver:
         """
         self.problem.set_load_factor(load_factor)
         self.problem.predictor.restart()
-        state = _State(self.problem.unknowns)
+        state = _State(self.problem)
         start = state.get()
         try:
             self._nlp.solve()
@@ -399,12 +419,10 @@ class Solver:
         report.timings["solve"] = time.perf_counter() - t0
         return report
 
-    def _load_path(
-        self, report: SolveReport, on_step: Callable[[LoadStep], None] | None
-    ) -> None:
+    def _load_path(self, report: SolveReport, on_step: Callable[[LoadStep], None] | None) -> None:
         """Load control: the increments of :meth:`solve`."""
         opts = self.problem.scene.solver
-        state = _State(self.problem.unknowns)
+        state = _State(self.problem)
         increment = 1.0 / opts.steps
         smallest = increment / 2**opts.max_cuts
         current, previous = state.get(), None
@@ -518,10 +536,11 @@ def _convergence_test(
 
 
 class _State:
-    """All unknown arrays (owned and ghost values) as one vector, to save and restore."""
+    """All of Newton's unknown arrays (owned and ghost values) as one vector."""
 
-    def __init__(self, functions: list[dolfinx.fem.Function]):
-        self.arrays = [f.x.array for f in functions]
+    def __init__(self, problem: BeamProblem):
+        self.problem = problem
+        self.arrays = [f.x.array for f in problem.unknowns]
         self.split = np.cumsum([len(a) for a in self.arrays])[:-1]
 
     def get(self) -> npt.NDArray[np.float64]:
@@ -530,13 +549,14 @@ class _State:
     def set(self, values: npt.NDArray[np.float64]) -> None:
         for a, v in zip(self.arrays, np.split(values, self.split), strict=True):
             a[:] = v
+        self.problem.sync()
 
 
 def discretise(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamProblem:
     """The problem of ``scene`` in the formulation its solver options ask for (collective).
 
     ``formulation = "auto"`` takes the planar problem (:mod:`fenicsbeam.planar`, the 3D
-    model restricted to the plane: the same answers, about a third of the unknowns) when the
+    discretisation restricted to the plane: the same answers, 3 unknowns per node) when the
     scene is planar, unless ``stability`` is asked for: unstable modes out of the plane need
     the 3D problem.
     """
@@ -548,10 +568,10 @@ def discretise(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamProblem:
         choice = "planar" if planar else "3d"
     if choice == "3d":
         return BeamProblem(scene, comm)
-    rotation: Literal["angle", "quaternion"] = (
-        "angle" if choice == "planar-angle" else "quaternion"
-    )
-    problem: Any = PlanarProblem(scene, comm, rotation=rotation)
+    rotations: dict[str, Literal["half-angle", "angle", "quaternion"]] = {
+        "planar": "half-angle", "planar-angle": "angle", "planar-quaternion": "quaternion",
+    }  # fmt: skip
+    problem: Any = PlanarProblem(scene, comm, rotation=rotations[choice])
     return problem  # (the same public interface)
 
 

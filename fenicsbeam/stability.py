@@ -153,7 +153,7 @@ def critical_load(solver: Solver, *, rtol: float = 1e-8) -> CriticalPoint | None
     if solver.inertia is None or opts.path != "load":
         raise ValueError("solver: critical_load needs stability = true and path = 'load'")
     problem = solver.problem
-    state = _State(problem.unknowns)
+    state = _State(problem)
     saved: list[tuple[float, int, npt.NDArray[np.float64]]] = [
         (0.0, solver.stability(), state.get())
     ]
@@ -245,7 +245,7 @@ def free_motions(solver: Solver) -> list[str]:
     from fenicsbeam.solver import _State
 
     problem = solver.problem
-    state = _State(problem.unknowns)
+    state = _State(problem)
     saved, saved_factor = state.get(), float(problem.load_factor.value)
     nlp = solver._nlp
     x, A = nlp.x, nlp.A
@@ -291,6 +291,7 @@ def free_motions(solver: Solver) -> list[str]:
         x0.ghostUpdate(addv=insert, mode=forward)
         unknowns: Any = nlp.u
         dolfinx.fem.petsc.assign(x0, unknowns)  # type: ignore[arg-type]
+        problem.sync()
         after = _mechanism_readings(problem)
         for obj in (M, diagonal, v, b, x0, weights):
             obj.destroy()
@@ -308,8 +309,9 @@ def _quaternion_mask(problem: BeamProblem, like: PETSc.Vec) -> PETSc.Vec:
     values = np.zeros(mask.getLocalSize())
     size, _, rotation = problem.node_layout
     offset = 0
-    for g in problem.groups:
-        n = g.W.dofmap.index_map.size_local * g.W.dofmap.index_map_bs
+    for f in problem.unknowns[: len(problem.groups)]:
+        V = f.function_space
+        n = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
         values[offset : offset + n].reshape(-1, size)[:, rotation] = 1.0
         offset += n
     mask.setArray(values)  # type: ignore[arg-type]

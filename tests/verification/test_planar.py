@@ -1,10 +1,12 @@
 """The planar formulation (fenicsbeam.planar) against the 3D one and against closed forms.
 
-``rotation="quaternion"`` is the 3D discretisation restricted to the plane: every position,
-frame, joint angle, slide, reaction and multiplier equals BeamProblem's to 1e-10. The default
-``rotation="angle"`` interpolates the angle instead of the quaternion: its answers differ from
-3D's by the discretisation error (the difference falls at the 3D model's rate), it meets the
-closed forms at least as well, and its reactions satisfy the statics exactly.
+``rotation="half-angle"`` (the default: 3 unknowns per node) and ``"quaternion"`` (5) are
+the 3D discretisation restricted to the plane: every position, frame, joint angle, slide,
+reaction and multiplier equals BeamProblem's to 1e-10, and the half-angle Newton matrix is
+the derivative of its residual (the nodal map's chain rule). ``rotation="angle"``
+interpolates the angle instead of the quaternion: its answers differ from 3D's by the
+discretisation error (the difference falls at the 3D model's rate), it meets the closed
+forms at least as well, and its reactions satisfy the statics exactly.
 """
 
 import dataclasses
@@ -92,7 +94,9 @@ def hanging_chain() -> Scene:
         Joint("j1", "revolute", "l1", "l2", axis=(0, 0, -1), stiffness=0.5),
     )
     pivot = Support("l0", "start", "pivot", axis=(0, 0, 1), stiffness=0.5)
-    return Scene(beams, (pivot,), (), joints, SolverOptions(degree=2, steps=4))
+    # 16 steps follow the path: with 4, 3D's first Newton solve folds the last link over
+    # (j1 at -3.05 rad) onto another equilibrium, which the half-angle Newton does not
+    return Scene(beams, (pivot,), (), joints, SolverOptions(degree=2, steps=16))
 
 
 def tilted_chain(axis_frame: str = "global") -> Scene:
@@ -295,13 +299,14 @@ def test_an_isotropic_section_may_sit_at_any_angle():
 PARALLEL = ("elastica", "end_stop", "report_chain", "tilted_chain")
 
 
+@pytest.mark.parametrize("rotation", ["half-angle", "quaternion"])
 @pytest.mark.parametrize(
     "name", [pytest.param(n, marks=[pytest.mark.mpi] * (n in PARALLEL)) for n in sorted(SCENES)]
 )
-def test_planar_quaternion_equals_3d(name):
+def test_planar_equals_3d(name, rotation):
     """Positions, frames, joint angles, slides, reactions and multipliers to 1e-10."""
     scene = SCENES[name]()
-    planar = state(*solve_with(PlanarProblem(scene, rotation="quaternion")))
+    planar = state(*solve_with(PlanarProblem(scene, rotation=rotation)))
     three_d = state(*solve_with(BeamProblem(scene)))
     assert_same(planar, three_d, rtol=1e-10)
 
@@ -317,7 +322,7 @@ def test_planar_angle_chains(name):
     (The slide axis is carried by the parent: a fixed one takes a moment from the ground.)
     """
     scene = tilted_chain("parent") if name == "tilted_chain" else SCENES[name]()
-    problem, report = solve_with(PlanarProblem(scene))
+    problem, report = solve_with(PlanarProblem(scene, rotation="angle"))
     assert_same(state(problem, report), state(*solve_with(BeamProblem(scene))), rtol=1e-4)
     for j in scene.joints:
         s = problem.joint_state(j.name)
@@ -328,7 +333,7 @@ def test_planar_angle_chains(name):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("rotation", ["angle", "quaternion"])
+@pytest.mark.parametrize("rotation", ["half-angle", "angle", "quaternion"])
 def test_end_stop_holds_the_slide(rotation):
     """The stop holds the slide at max_slide and takes F_axial - kappa max_slide."""
     problem, _ = solve_with(PlanarProblem(end_stop(), rotation=rotation))
@@ -344,7 +349,8 @@ def test_end_stop_holds_the_slide(rotation):
 @pytest.mark.parametrize("alpha", [1.0, 10.0])
 def test_planar_angle_elastica(alpha):
     """Tip against the elliptic-integral solution: the 3D test's tolerance, at 16 P3."""
-    problem, _ = solve_with(PlanarProblem(elastica(alpha, elements=16, degree=3, EA=1e7)))
+    scene = elastica(alpha, elements=16, degree=3, EA=1e7)
+    problem, _ = solve_with(PlanarProblem(scene, rotation="angle"))
     tip, _ = problem.end_state("beam", "end")
     assert np.allclose([1 - tip[0], tip[1]], elastica_tip(alpha), atol=5e-6)
 
@@ -356,7 +362,7 @@ def test_planar_angle_converges_to_3d_at_its_rate():
     gaps = []
     for n in counts:
         scene = elastica(2.0, elements=n, degree=2, EA=1e3)
-        a, _ = solve_with(PlanarProblem(scene))
+        a, _ = solve_with(PlanarProblem(scene, rotation="angle"))
         b, _ = solve_with(BeamProblem(scene))
         gaps.append(np.linalg.norm(a.end_state("beam", "end")[0] - b.end_state("beam", "end")[0]))
     rate = -np.polyfit(np.log(counts), np.log(gaps), 1)[0]
@@ -367,7 +373,7 @@ def test_planar_angle_converges_to_3d_at_its_rate():
 def test_planar_angle_rollup_closes(degree):
     """M = 2 pi EI / L: the angle is linear in s, so every degree holds it exactly and the
     tip, a Gauss sum over whole periods of the circle, is back at the clamp to round-off."""
-    problem, _ = solve_with(PlanarProblem(rollup(elements=8, degree=degree)))
+    problem, _ = solve_with(PlanarProblem(rollup(elements=8, degree=degree), rotation="angle"))
     tip, frame = problem.end_state("beam", "end")
     assert np.linalg.norm(tip) < 1e-9
     assert np.allclose(frame, problem.end_state("beam", "start")[1], atol=1e-9)
@@ -375,11 +381,12 @@ def test_planar_angle_rollup_closes(degree):
 
 # -- interface --------------------------------------------------------------------------------
 def test_unknowns_per_node():
-    """3 per node and 3 per joint (angle), 5 (quaternion), against 8 and 6 in 3D."""
+    """3 per node and 3 per joint (half-angle, angle), 5 (quaternion), against 8 and 6 in 3D."""
     scene = report_chain()
     nodes = sum(2 * b.elements + 1 for b in scene.beams)  # P2; the joint node counted twice
     for problem, per_node, per_joint in (
         (PlanarProblem(scene), 3, 3),
+        (PlanarProblem(scene, rotation="angle"), 3, 3),
         (PlanarProblem(scene, rotation="quaternion"), 5, 3),
         (BeamProblem(scene), 8, 6),
     ):
@@ -391,8 +398,9 @@ def test_unknowns_per_node():
         assert sizes[-1] == per_joint * len(scene.joints)
 
 
+@pytest.mark.parametrize("rotation", ["half-angle", "quaternion"])
 @pytest.mark.parametrize("normal", [(0.0, 0.0, 1.0), (0.0, 1.0, 0.0)])
-def test_strains_and_resultants_equal_3d(normal):
+def test_strains_and_resultants_equal_3d(normal, rotation):
     """Gamma, K, n, m at the Gauss points of an asymmetric section bending with EI1 (d1 = n)
     and with EI2 (d2 = n): the planar groups' 3D quantities equal BeamProblem's."""
     beam = Beam("beam", 4, (0, 0, 0), ASYM, end=(1, 0, 0), normal=normal)
@@ -402,7 +410,7 @@ def test_strains_and_resultants_equal_3d(normal):
         solver=SolverOptions(degree=2, steps=4),
     )  # fmt: skip
     values = []
-    for problem in (PlanarProblem(scene, rotation="quaternion"), BeamProblem(scene)):
+    for problem in (PlanarProblem(scene, rotation=rotation), BeamProblem(scene)):
         solve_with(problem)
         g = problem.groups[0]
         fields = (g.Gamma, g.K, g.n, g.m)
@@ -415,11 +423,12 @@ def test_strains_and_resultants_equal_3d(normal):
     assert np.allclose(values[0], values[1], rtol=0, atol=1e-10 * np.abs(values[1]).max())
 
 
-def test_outputs_and_extensions():
+@pytest.mark.parametrize("rotation", ["half-angle", "quaternion"])
+def test_outputs_and_extensions(rotation):
     """io.centrelines reads a planar problem; an energy added in UFL on the 3D ``u`` acts."""
     scene = elastica(alpha=3.0)
     lines = []
-    for make in (lambda s: PlanarProblem(s, rotation="quaternion"), BeamProblem):
+    for make in (lambda s: PlanarProblem(s, rotation=rotation), BeamProblem):
         problem = make(scene)
         for g in problem.groups:  # an elastic foundation k/2 |u|^2 per length
             problem.add_energy(0.5 * 40.0 * (g.u[0] ** 2 + g.u[1] ** 2 + g.u[2] ** 2)
@@ -432,7 +441,7 @@ def test_outputs_and_extensions():
         assert np.linalg.norm(x[-1] - x0[-1]) > 0.05
 
 
-@pytest.mark.parametrize("rotation", ["angle", "quaternion"])
+@pytest.mark.parametrize("rotation", ["half-angle", "angle", "quaternion"])
 def test_stability_counts_the_modes_in_the_plane(rotation):
     """Euler column along x (EI1 = 1 about d1 = y, EI2 = 2 about d2 = z, the plane's normal):
     the inertia of the planar Newton matrix minus its active constraints counts the unstable
@@ -462,3 +471,38 @@ def test_stability_counts_the_modes_in_the_plane(rotation):
     assert counts.keys() == {0.5, 1.0, 1.5, 2.0, 2.5, 3.0}
     expected = {0.5: 0, 1.0: 0, 1.5: 0, 2.5: 1, 3.0: 1}  # (2.0: the critical load, to O(h^4))
     assert all(counts[load] == modes for load, modes in expected.items()), counts
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["elastica", "report_chain", "tilted_chain"])
+def test_half_angle_newton_matrix_is_the_derivative(name):
+    """The reduced Newton matrix P^T J P + D (exact tangent) against central differences of
+    the reduced residual at an arbitrary state, on every unconstrained row and column: the
+    nodal map's second-derivative term D included (without it the error is O(|R_y|))."""
+    scene = SCENES[name]()
+    scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, tangent="exact"))
+    problem = PlanarProblem(scene, rotation="half-angle")
+    solver = Solver(problem)
+    nlp = solver._nlp
+    problem.set_load_factor(0.7)
+    x = nlp.x
+    rng = np.random.default_rng(7 + x.getOwnershipRange()[0])
+    free = ~nlp._bc_mask_x
+    x.array[:] = np.where(free, 0.2 * rng.standard_normal(x.getLocalSize()), 0.0)
+    x0 = x.copy()
+    nlp._residual(None, x0, nlp.b)
+    nlp._jacobian(None, x0, nlp.A, nlp.A)
+    # J v against (F(x + h v) - F(x - h v)) / 2h along random directions of the free entries
+    Fp, Fm, Jv, v, xs = (x.duplicate() for _ in range(5))
+    h = 1e-6
+    for _ in range(3):
+        v.array[:] = np.where(free, rng.standard_normal(x.getLocalSize()), 0.0)
+        nlp.A.mult(v, Jv)
+        for sign, out in ((1.0, Fp), (-1.0, Fm)):
+            x0.copy(xs)
+            xs.axpy(sign * h, v)
+            nlp._residual(None, xs, out)
+        fd = (Fp.array - Fm.array) / (2 * h)
+        scale = x.getComm().tompi4py().allreduce(np.abs(Jv.array).max(), op=max)
+        err = np.abs(np.where(free, Jv.array - fd, 0.0)).max()
+        assert x.getComm().tompi4py().allreduce(err, op=max) < 1e-6 * scale
