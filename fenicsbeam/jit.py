@@ -38,7 +38,7 @@ import ffcx.naming
 import numpy as np
 import ufl
 
-__all__ = ["compile_parts", "forms", "leaves"]
+__all__ = ["compile_parts", "compiled_forms", "forms", "leaves"]
 
 
 def leaves(nested: Any) -> list[ufl.Form]:
@@ -191,18 +191,29 @@ def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, An
 _on_rank_0_first: Callable[..., Any] = dolfinx.jit.mpi_jit_decorator(_compile_parts)
 
 
-def forms(
-    nested: Any, parts: list[list[ufl.Form]], jit: dict[str, Any], maps: list[Any],
-    comm: MPI.Comm,
-) -> Any:  # fmt: skip
-    """``dolfinx.fem.form`` of the nested lists of forms ``nested``, compiled in ``parts``.
-
-    Every form of ``nested`` must be in exactly one part.
-    """
+def compiled_forms(
+    parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm
+) -> dict[int, tuple[Any, Any, Any]]:
+    """``id`` of each form of ``parts`` -> (UFCx form, module, code) (collective)."""
     compiled: dict[int, tuple[Any, Any, Any]] = {}
     for part, (objects, module) in zip(parts, compile_parts(comm, parts, jit), strict=True):
         for f, obj in zip(part, objects, strict=True):
             compiled[id(f)] = (obj, module, (None, None))
+    return compiled
+
+
+def forms(
+    nested: Any, parts: list[list[ufl.Form]], jit: dict[str, Any], maps: list[Any],
+    comm: MPI.Comm, compiled: dict[int, tuple[Any, Any, Any]] | None = None,
+) -> Any:  # fmt: skip
+    """``dolfinx.fem.form`` of the nested lists of forms ``nested``, compiled in ``parts``.
+
+    Every form of ``nested`` must be in exactly one part, or in ``compiled`` (forms compiled
+    already, as :func:`compiled_forms` returns them).
+    """
+    compiled = dict(compiled or {})
+    if parts:
+        compiled.update(compiled_forms(parts, jit, comm))
     original = dolfinx.jit.ffcx_jit
 
     def hand_over(comm: MPI.Comm, form: Any, *args: Any, **kwargs: Any) -> Any:

@@ -14,23 +14,20 @@ from :math:`\theta` to :math:`(c, s)`), the chain rule gives
 
 .. math:: R_x = T^T R_y, \qquad J_x = T^T J_y T + D, \qquad
           D_{\theta_i\theta_i} = \frac{\partial^2\phi}{\partial\theta_i^2}\cdot R_{y,i}
-          = -\tfrac14 (c_i, s_i)\cdot (R_{c,i}, R_{s,i}),
+          = -\tfrac14 (c_i, s_i)\cdot (R_{c,i}, R_{s,i}).
 
-assembled as PETSc's :math:`P^T A P` (``MatPtAP``, symbolic product once) with :math:`P` the
-sparse matrix of the :math:`T_i` (one entry per row of :math:`y`). Joint multipliers are
-unknowns of both (identity rows). A Dirichlet condition on :math:`x` zeroes its column of
-:math:`P` and puts 1 on the diagonal of :math:`D`, so the matrix needs no row elimination.
-:class:`ReducedNonlinearProblem` has the attributes of
-:class:`dolfinx.fem.petsc.NonlinearProblem` that :class:`~fenicsbeam.solver.Solver` uses.
+:mod:`fenicsbeam.nodal` applies :math:`T` element by element inside the kernels, so DOLFINx
+assembles :math:`R_x` and :math:`T^T J_y T` on x's spaces; :class:`HalfAngleNewton` keeps
+:math:`y` in step with :math:`x` in the SNES callbacks and adds :math:`D` (a vector
+assembled in y). :class:`HalfAnglePredictor` is the ``"mip"`` tangent's predictor in x.
 """
 
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
@@ -40,7 +37,7 @@ import numpy.typing as npt
 
 from fenicsbeam.problem import StressPredictor
 
-__all__ = ["HalfAnglePredictor", "ReducedNonlinearProblem", "half_angle_nodes"]
+__all__ = ["HalfAngleNewton", "HalfAnglePredictor", "half_angle_nodes"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
 _ADD: Any = PETSc.InsertMode.ADD
@@ -99,274 +96,119 @@ class HalfAnglePredictor(StressPredictor):
             last[:] = x.x.array
 
 
-def _global_indices(functions: Sequence[dolfinx.fem.Function], kind: str | None) -> list[Any]:
-    """Global row of every owned entry of each function in the PETSc vector of ``kind``."""
-    spaces = [f.function_space for f in functions]
-    v = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
-    lo, hi = v.getOwnershipRange()
-    v.array_w[:] = np.arange(lo, hi, dtype=np.float64)
-    copies = [dolfinx.fem.Function(V) for V in spaces]
-    dolfinx.fem.petsc.assign(v, copies if kind else copies[0])  # type: ignore[arg-type]
-    v.destroy()
-    out = []
-    for f in copies:
-        owned = f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
-        out.append(np.rint(f.x.array[:owned]).astype(PETSc.IntType))
-    return out
+class HalfAngleNewton:
+    r"""The callbacks of a SNES on x whose forms are the element-level chain rule.
 
-
-class ReducedNonlinearProblem:
-    """SNES on the nodal angles ``x`` of forms written on the nodal quaternions ``y``.
+    :mod:`fenicsbeam.nodal` gives :math:`R_x` and :math:`T^T J_y T`; this adds, before
+    each residual, :math:`y = \phi(x)` (``sync``) and, before each Newton matrix, the last
+    iterate's move (``before_jacobian``: the ``"mip"`` predictor), and after it the diagonal
+    :math:`D_{\theta_i\theta_i} = -\tfrac14 (c_i, s_i)\cdot(R_c, R_s)_i` from the vector
+    ``F_D`` in y (the residual, or with ``"mip"`` the residual of the predicted stresses).
 
     Args:
-        F: compiled residual forms in ``y`` (one per block, or one form).
-        J: compiled Newton matrix blocks in ``y`` (or one form).
-        x: the unknowns Newton solves for, per block.
-        y: the functions the forms are written on, per block: a (4,) function for a (3,)
-            ``x`` (the half-angle map), the same function otherwise (multipliers).
-        bcs: Dirichlet conditions on ``x``'s spaces (homogeneous); the list may be changed
-            in place between solves.
-        sync: sets every ``y`` from ``x`` (after ``x`` changed).
+        snes: the SNES of a ``NonlinearProblem`` on ``x``.
+        x, y: Newton's and the forms' functions, per block.
+        F_D: compiled forms in y giving D (one per block, or one form).
+        bcs: the Dirichlet conditions on x (a list that may change in place).
+        sync: sets every y from x (after x changed).
         before_jacobian: called at the state of each Newton matrix, after ``sync``.
-        F_tangent: compiled forms (as ``F``) whose nodal values give the map's term D of
-            the Newton matrix; ``None``: ``F`` itself (the exact Jacobian). The ``"mip"``
-            tangent passes the residual with its predicted stresses.
-        kind: ``"mpi"`` for blocks, ``None`` for one form.
-        petsc_options_prefix, petsc_options: as for ``NonlinearProblem``.
+        kind: ``"mpi"`` for blocks, ``None`` for one block.
     """
 
     def __init__(
         self,
-        F: Any,
-        J: Any,
+        snes: PETSc.SNES,
         x: list[dolfinx.fem.Function],
         y: list[dolfinx.fem.Function],
+        F_D: Any,
         *,
         bcs: list[dolfinx.fem.DirichletBC],
         sync: Callable[[], None],
         before_jacobian: Callable[[], None],
         kind: str | None,
-        F_tangent: Any = None,
-        petsc_options_prefix: str,
-        petsc_options: dict[str, Any],
     ):
-        """Vectors, matrices, the map's sparsity and the SNES (collective)."""
-        self._F, self._J, self._kind, self._F_tangent = F, J, kind, F_tangent
-        self._u, self._y, self._bcs = x, y, bcs
-        self._sync, self._before_jacobian = sync, before_jacobian
+        """Wrap the SNES's callbacks (collective)."""
+        self._x, self._y, self._F_D, self._bcs, self._kind = x, y, F_D, bcs, kind
+        self._sync, self._before = sync, before_jacobian
+        spaces = [f.function_space for f in y]
+        self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
         self._mapped = [a is not b for a, b in zip(x, y, strict=True)]
-        for a, b in zip(x, y, strict=True):
-            if a is not b and a.function_space.dofmap.index_map.size_local != (
-                b.function_space.dofmap.index_map.size_local
-            ):
-                raise ValueError("the angle and quaternion spaces must share their nodes")
-        spaces_x = [f.function_space for f in x]
-        spaces_y = [f.function_space for f in y]
-        single = kind is None
-        self._x = dolfinx.fem.petsc.create_vector(spaces_x[0] if single else spaces_x, kind=kind)
-        self._b = dolfinx.fem.petsc.create_vector(spaces_x[0] if single else spaces_x, kind=kind)
-        self._by = dolfinx.fem.petsc.create_vector(spaces_y[0] if single else spaces_y, kind=kind)
-        self._blocks = self._x.getAttr("_blocks")
-        self._blocks_y = self._by.getAttr("_blocks")
-        self._Ay = dolfinx.fem.petsc.create_matrix(J, kind=kind)
-        dolfinx.fem.petsc.assemble_matrix(self._Ay, J)  # type: ignore[arg-type]
-        self._Ay.assemble()  # (every entry of the pattern set, for the symbolic product)
-        self._rows_x = _global_indices(x, kind)
-        self._rows_y = _global_indices(y, kind)
-        self._define_map()
-        self._A = self._Ay.ptap(self._P)
-        self._diagonal = self._x.duplicate()
-        self._cache: tuple[Any, float] | None = None
-        self.load_factor: Callable[[], float] = lambda: 0.0
-
-        self._snes = PETSc.SNES().create(self._A.getComm())
-        # closures on a weak reference, not bound methods: the SNES must not keep this alive
-        me = weakref.ref(self)
-
-        def residual(snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:
-            problem = me()
-            assert problem is not None
-            problem._residual(snes, x, b)
-
-        def jacobian(snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
-            problem = me()
-            assert problem is not None
-            problem._jacobian(snes, x, A, P)
-
-        self._snes.setFunction(residual, self._b)
-        self._snes.setJacobian(jacobian, self._A, self._A)
-        self._snes.setOptionsPrefix(petsc_options_prefix)
-        opts: Any = PETSc.Options()
-        opts.prefixPush(petsc_options_prefix)
-        for k, v in petsc_options.items():
-            opts[k] = v
-        self._snes.setFromOptions()
-        for k in petsc_options:
-            del opts[k]
-        opts.prefixPop()
-
-    # -- the map ---------------------------------------------------------------------------
-    def _define_map(self) -> None:
-        """P: one entry per owned row of y, in the column of the x entry it depends on."""
-        rows, cols = [], []
-        for mapped, ry, rx in zip(self._mapped, self._rows_y, self._rows_x, strict=True):
-            if mapped:  # (u1, u2, c, s) <- (u1, u2, theta, theta)
-                nodes = len(rx) // 3
-                rx3 = rx.reshape(nodes, 3)
-                rows.append(ry)
-                cols.append(rx3[:, [0, 1, 2, 2]].ravel())
-            else:
-                rows.append(ry)
-                cols.append(rx)
-        self._coo_rows = np.concatenate(rows).astype(PETSc.IntType)
-        self._coo_cols = np.concatenate(cols).astype(PETSc.IntType)
-        comm = self._x.getComm()
-        P: Any = PETSc.Mat().create(comm)
-        P.setSizes(((self._by.getLocalSize(), None), (self._x.getLocalSize(), None)))
-        P.setType(PETSc.Mat.Type.AIJ)
-        P.setPreallocationCOO(self._coo_rows, self._coo_cols)
-        self._P = P
-        P.setValuesCOO(np.ones(len(self._coo_rows)))  # the symbolic product sees every entry
-        # where the angle-dependent entries of P are, per mapped block: (c rows, s rows)
-        offsets = np.cumsum([0, *(len(ry) for ry in self._rows_y)])
-        self._c_entries = [
-            np.arange(o + 2, e, 4) for o, e in zip(offsets, offsets[1:], strict=False)
+        owned = [
+            f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
+            for f in x
         ]
-        self._lo = self._x.getOwnershipRange()[0]
+        owned_y = [
+            f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
+            for f in y
+        ]
+        self._offsets = np.cumsum([0, *owned])
+        self._offsets_y = np.cumsum([0, *owned_y])
         self._bc_key: tuple[int, ...] | None = None
-        self._half: list[npt.NDArray[np.float64]] = []
+        me = weakref.ref(self)
+        functions: Any = snes.getFunction()
+        matrices: Any = snes.getJacobian()
+        b, (residual, r_args, r_kwargs) = functions
+        A, P, (jacobian, j_args, j_kwargs) = matrices
+        unknowns = x if kind else x[0]
+        insert: Any = PETSc.InsertMode.INSERT
+        forward: Any = PETSc.ScatterMode.FORWARD
 
-    def _constraints(self) -> None:
-        """The constrained entries of x (again only when the list of conditions changed)."""
+        def set_state(state: PETSc.Vec) -> None:
+            state.ghostUpdate(addv=insert, mode=forward)
+            dolfinx.fem.petsc.assign(state, unknowns)  # type: ignore[arg-type]
+            sync()
+
+        # closures on a weak reference: the SNES must not keep this (and the problem) alive
+        def function(snes: PETSc.SNES, state: PETSc.Vec, out: PETSc.Vec) -> None:
+            set_state(state)
+            residual(snes, state, out, *r_args, **r_kwargs)
+
+        def matrix(snes: PETSc.SNES, state: PETSc.Vec, J: PETSc.Mat, Pm: PETSc.Mat) -> None:
+            set_state(state)
+            before_jacobian()
+            jacobian(snes, state, J, Pm, *j_args, **j_kwargs)
+            newton = me()
+            assert newton is not None
+            newton._add_diagonal(J)
+
+        snes.setFunction(function, b)
+        snes.setJacobian(matrix, A, P)
+
+    def _constrained(self) -> npt.NDArray[np.bool_]:
+        """Owned x entries under a Dirichlet condition (recomputed when the list changes)."""
         key = tuple(id(bc) for bc in self._bcs)
-        if key == self._bc_key:
-            return
-        self._bc_key = key
-        mask = np.zeros(self._x.getLocalSize(), dtype=bool)
-        for u, rx in zip(self._u, self._rows_x, strict=True):
-            V = u.function_space._cpp_object
-            for bc in self._bcs:
-                if V.contains(bc.function_space):
-                    dofs, owned = bc.dof_indices()
-                    mask[rx[dofs[:owned]] - self._lo] = True
-        self._bc_mask_x = mask
-        self._P_zero = mask[self._coo_cols - self._lo]
-        spaces = [u.function_space._cpp_object for u in self._u]
-        self._bcs_blocks: Any = (
-            dolfinx.fem.bcs_by_block(spaces, self._bcs) if self._kind else list(self._bcs)
-        )
+        if key != self._bc_key:
+            self._bc_key = key
+            mask = np.zeros(self._offsets[-1], dtype=bool)
+            for k, u in enumerate(self._x):
+                V = u.function_space._cpp_object
+                for bc in self._bcs:
+                    if V.contains(bc.function_space):
+                        dofs, first_ghost = bc.dof_indices()
+                        mask[self._offsets[k] + dofs[:first_ghost]] = True
+            self._mask = mask
+        return self._mask
 
-    def _update_map(self) -> None:
-        """Values of P at the current angles; columns of constrained x entries are zero."""
-        self._constraints()
-        values = np.ones(len(self._coo_rows))
-        self._half = []
-        for mapped, u, ry, c in zip(
-            self._mapped, self._u, self._rows_y, self._c_entries, strict=True
-        ):
-            if mapped:
-                half = 0.5 * u.x.array[2 : len(ry) // 4 * 3 : 3]
-                values[c] = -0.5 * np.sin(half)
-                values[c + 1] = 0.5 * np.cos(half)
-                self._half.append(half)
-        values[self._P_zero] = 0.0
-        self._P.setValuesCOO(values)  # type: ignore[arg-type]
-
-    # -- SNES callbacks --------------------------------------------------------------------
-    def _state(self, x: PETSc.Vec) -> None:
-        """Unknowns, forms' functions and the map P at ``x``."""
-        x.ghostUpdate(addv=_INSERT, mode=_FORWARD)
-        dolfinx.fem.petsc.assign(x, self._u if self._kind else self._u[0])  # type: ignore[arg-type]
-        self._sync()
-        self._update_map()
-
-    def _assemble_y(self, forms: Any = None) -> None:
-        """R_y (or ``forms``) at the current state into ``self._by`` (owned entries summed)."""
+    def _add_diagonal(self, J: PETSc.Mat) -> None:
+        """J += D at the current state (after the chain-rule matrix is assembled)."""
         by = self._by
         with by.localForm() as local:
             local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(by, self._F if forms is None else forms)  # type: ignore[arg-type]
+        dolfinx.fem.petsc.assemble_vector(by, self._F_D)  # type: ignore[arg-type]
         by.ghostUpdate(addv=_ADD, mode=_REVERSE)
-
-    def _residual(self, snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:
-        """R_x = P^T R_y; x - g on the constrained entries."""
-        self._state(x)
-        self._assemble_y()
-        self._P.multTranspose(self._by, b)
-        self._cache = (x.array_r.copy(), self.load_factor())
-        if self._kind:
-            b.setAttr("_blocks", self._blocks)
-        dolfinx.fem.petsc.set_bc(b, self._bcs_blocks, x0=x, alpha=-1.0)  # x - g
-
-    def _jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
-        """J_x = P^T J_y P + D."""
-        self._state(x)
-        self._before_jacobian()
-        if self._F_tangent is not None:
-            self._assemble_y(self._F_tangent)
-            self._cache = None
-        else:  # R_y: the last residual's when it was assembled at this state
-            cached = self._cache
-            same = (
-                cached is not None
-                and cached[1] == self.load_factor()
-                and np.array_equal(cached[0], x.array_r)
+        r = by.array_r
+        d = J.createVecLeft()
+        values = np.zeros(self._offsets[-1])
+        for k, (mapped, u) in enumerate(zip(self._mapped, self._x, strict=True)):
+            if not mapped:
+                continue
+            n = self._offsets[k + 1] - self._offsets[k]
+            half = 0.5 * u.x.array[2:n:3]
+            ry = r[self._offsets_y[k] : self._offsets_y[k + 1]]
+            values[self._offsets[k] + 2 : self._offsets[k + 1] : 3] = -0.25 * (
+                np.cos(half) * ry[2::4] + np.sin(half) * ry[3::4]
             )
-            comm = x.getComm().tompi4py()
-            if not comm.allreduce(same, op=MPI.LAND):
-                self._assemble_y()
-        Ay = self._Ay
-        Ay.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(Ay, self._J)  # type: ignore[arg-type]
-        Ay.assemble()
-        Ay.ptap(self._P, result=A)
-        d = np.zeros(self._diagonal.getLocalSize())
-        r_y = self._by.array_r
-        half = iter(self._half)
-        for mapped, rx, c in zip(self._mapped, self._rows_x, self._c_entries, strict=True):
-            if mapped:
-                h = next(half)  # c and s rows of y are the c entries of P and the next ones
-                d[rx[2::3] - self._lo] = -0.25 * (np.cos(h) * r_y[c] + np.sin(h) * r_y[c + 1])
-        d[self._bc_mask_x] = 1.0
-        self._diagonal.array_w[:] = d
-        A.setDiagonal(self._diagonal, addv=_ADD)
-        A.assemble()
-
-    # -- the NonlinearProblem interface ------------------------------------------------------
-    def solve(self) -> list[dolfinx.fem.Function]:
-        """Newton from the current unknowns; they hold its last iterate."""
-        dolfinx.fem.petsc.assign(self._u if self._kind else self._u[0], self._x)  # type: ignore[arg-type]
-        self._snes.solve(None, self._x)
-        self._state(self._x)
-        return self._u
-
-    @property
-    def solver(self) -> PETSc.SNES:
-        """The SNES."""
-        return self._snes
-
-    @property
-    def A(self) -> PETSc.Mat:
-        """Newton matrix in x."""
-        return self._A
-
-    @property
-    def b(self) -> PETSc.Vec:
-        """Residual in x."""
-        return self._b
-
-    @property
-    def x(self) -> PETSc.Vec:
-        """Solution vector."""
-        return self._x
-
-    @property
-    def u(self) -> Any:
-        """The unknown functions (one function for a single block)."""
-        return self._u if self._kind else self._u[0]
-
-    def __del__(self) -> None:
-        """Destroy the PETSc objects made here."""
-        for obj in ("_snes", "_A", "_Ay", "_P", "_b", "_by", "_x", "_diagonal"):
-            if hasattr(self, obj):
-                getattr(self, obj).destroy()
+        values[self._constrained()] = 0.0  # (rows of 1 there)
+        d.array_w[:] = values
+        J.setDiagonal(d, addv=_ADD)
+        d.destroy()

@@ -23,12 +23,14 @@ import dolfinx.fem
 import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
+import ufl
 
 from fenicsbeam import jit as jit_forms
+from fenicsbeam import nodal
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
-from fenicsbeam.reduced import ReducedNonlinearProblem
+from fenicsbeam.reduced import HalfAngleNewton
 from fenicsbeam.scene import Scene
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
@@ -132,12 +134,15 @@ class Solver:
         jit = jit_options()
         maps = problem.entity_maps
         unknowns: Any = problem.unknowns
-        # the reduced matrix's nodal-map term, from the predicted stresses (reduced.py)
-        F_mip: Any = problem.mip_residual(F) if problem.reduced and problem.uses_mip else []
+        # the half-angle matrix's nodal-map term D: from the residual in y, or with "mip"
+        # from the residual of the predicted stresses (reduced.py)
+        F_D: Any = []
+        if problem.reduced:
+            F_D = problem.mip_residual(F) if problem.uses_mip else F
         kind: str | None = "mpi"
-        if len(F) == 1:  # a single block: plain forms, block-sparse (8 x 8 node blocks)
-            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], None if problem.reduced else "baij"
-            F_mip = F_mip[0] if F_mip else []
+        if len(F) == 1:  # a single block: plain forms, block-sparse (node blocks)
+            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], "baij"
+            F_D = F_D[0] if F_D else []
         # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
         # own, then the residuals, then the other blocks: their C compilers run side by
         # side, and the last, smallest module leaves little compiling after the code
@@ -148,11 +153,14 @@ class Solver:
         rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
         residuals = jit_forms.leaves(F)
         blocks_left = [f for f in rest if all(f is not r for r in residuals)]
-        residuals += [f for f in jit_forms.leaves(F_mip) if all(f is not r for r in residuals)]
+        residuals += [f for f in jit_forms.leaves(F_D) if all(f is not r for r in residuals)]
         parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
-        self.F, self.J, F_mip = jit_forms.forms(
-            [F, J, F_mip], parts, jit, maps, problem.beam_mesh.comm
-        )
+        comm = problem.beam_mesh.comm
+        compiled = jit_forms.compiled_forms(parts, jit, comm)
+        if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
+            F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
+            compiled.update(self._chain_rule.forms)
+        self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
         # tolerances: see _convergence_test, which replaces SNES's own test
@@ -167,29 +175,23 @@ class Solver:
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
-        self._nlp: Any
-        if problem.reduced:  # Newton on the nodal angles (planar "half-angle")
-            predictor = problem.predictor
-            self._nlp = ReducedNonlinearProblem(
-                self.F, self.J, problem.unknowns, problem.form_unknowns, bcs=problem.bcs,
-                sync=problem.sync, before_jacobian=predictor.advance, kind=kind,
-                F_tangent=F_mip or None,
-                petsc_options_prefix=self.prefix, petsc_options=options,
-            )  # fmt: skip
-            load_factor = problem.load_factor
-            self._nlp.load_factor = lambda: float(load_factor.value)
-        else:
-            self._nlp = dolfinx.fem.petsc.NonlinearProblem(
-                self.F,
-                unknowns,
-                J=self.J,
-                bcs=problem.bcs,
-                kind=kind,
-                petsc_options_prefix=self.prefix,
-                petsc_options=options,
-            )
+        self._nlp = dolfinx.fem.petsc.NonlinearProblem(
+            self.F,
+            unknowns,
+            J=self.J,
+            bcs=problem.bcs,
+            kind=kind,
+            petsc_options_prefix=self.prefix,
+            petsc_options=options,
+        )
         self.snes = self._nlp.solver
-        if problem.uses_mip and not problem.reduced:
+        if problem.reduced:  # Newton on the nodal angles (planar "half-angle")
+            self._half_angle = HalfAngleNewton(
+                self.snes, problem.unknowns, problem.form_unknowns, F_D, bcs=problem.bcs,
+                sync=problem.sync, before_jacobian=problem.predictor.advance,
+                kind=None if kind == "baij" else kind,
+            )  # fmt: skip
+        elif problem.uses_mip:
             self._predict_stresses()
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
@@ -198,6 +200,30 @@ class Solver:
         self.snes.setConvergenceTest(test)
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
+        """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py)."""
+        x, y = self.problem.unknowns, self.problem.form_unknowns
+        pairs: list[tuple[ufl.Form, ufl.Form]] = []
+
+        def on_x(f: ufl.Form | None) -> ufl.Form | None:
+            if f is None:
+                return None
+            stand = nodal.stand_ins(f, x, y)
+            if stand is None:
+                return f
+            pairs.append((f, stand))
+            return stand
+
+        if isinstance(F, list):
+            F, J = [on_x(f) for f in F], [[on_x(b) for b in row] for row in J]
+        else:
+            F, J = on_x(F), on_x(J)
+        kernels = {k: (v[0], v[1]) for k, v in compiled.items()}
+        wrapped = nodal.chain_rule_forms(
+            pairs, kernels, x, y, self.problem.beam_mesh.comm, cache_dir()
+        )
+        return F, J, wrapped
 
     def _predict_stresses(self) -> None:
         """Move the ``"mip"`` tangent's last iterate on before each Newton matrix."""

@@ -476,33 +476,45 @@ def test_stability_counts_the_modes_in_the_plane(rotation):
 @pytest.mark.mpi
 @pytest.mark.parametrize("name", ["elastica", "report_chain", "tilted_chain"])
 def test_half_angle_newton_matrix_is_the_derivative(name):
-    """The reduced Newton matrix P^T J P + D (exact tangent) against central differences of
-    the reduced residual at an arbitrary state, on every unconstrained row and column: the
-    nodal map's second-derivative term D included (without it the error is O(|R_y|))."""
+    """The half-angle Newton matrix T^T J T + D (exact tangent) against central differences
+    of its residual at an arbitrary state, column group by column group (displacements,
+    angles, multipliers: each at its own scale), on every unconstrained row: the nodal map's
+    second-derivative term D included (without it the error is 1e-4 to 1e-3), the
+    multipliers' columns with a step of 1e-2 (the residual is linear in them; a small step
+    would only measure the round-off of the stiff rows)."""
     scene = SCENES[name]()
     scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, tangent="exact"))
     problem = PlanarProblem(scene, rotation="half-angle")
     solver = Solver(problem)
-    nlp = solver._nlp
+    nlp, snes = solver._nlp, solver.snes
     problem.set_load_factor(0.7)
     x = nlp.x
     rng = np.random.default_rng(7 + x.getOwnershipRange()[0])
-    free = ~nlp._bc_mask_x
+    free = ~solver._half_angle._constrained()
+    kinds = np.full(x.getLocalSize(), 2)  # multipliers
+    offset = 0
+    for g in problem.groups:
+        V = g.unknown.function_space
+        n = V.dofmap.index_map.size_local * 3
+        kinds[offset : offset + n] = np.tile([0, 0, 1], n // 3)  # u1, u2, theta
+        offset += n
     x.array[:] = np.where(free, 0.2 * rng.standard_normal(x.getLocalSize()), 0.0)
     x0 = x.copy()
-    nlp._residual(None, x0, nlp.b)
-    nlp._jacobian(None, x0, nlp.A, nlp.A)
-    # J v against (F(x + h v) - F(x - h v)) / 2h along random directions of the free entries
+    snes.computeFunction(x0, nlp.b)
+    snes.computeJacobian(x0, nlp.A, nlp.A)
     Fp, Fm, Jv, v, xs = (x.duplicate() for _ in range(5))
-    h = 1e-6
-    for _ in range(3):
-        v.array[:] = np.where(free, rng.standard_normal(x.getLocalSize()), 0.0)
+    comm = x.getComm().tompi4py()
+    for kind in (0, 1, 2):
+        h = 1e-2 if kind == 2 else 1e-6  # (the residual is linear in the multipliers)
+        v.array[:] = np.where(free & (kinds == kind), rng.standard_normal(x.getLocalSize()), 0.0)
         nlp.A.mult(v, Jv)
         for sign, out in ((1.0, Fp), (-1.0, Fm)):
             x0.copy(xs)
             xs.axpy(sign * h, v)
-            nlp._residual(None, xs, out)
+            snes.computeFunction(xs, out)
         fd = (Fp.array - Fm.array) / (2 * h)
-        scale = x.getComm().tompi4py().allreduce(np.abs(Jv.array).max(), op=max)
-        err = np.abs(np.where(free, Jv.array - fd, 0.0)).max()
-        assert x.getComm().tompi4py().allreduce(err, op=max) < 1e-6 * scale
+        for rows in (0, 1, 2):  # each kind of row at its own scale too
+            on = free & (kinds == rows)
+            scale = comm.allreduce(np.abs(np.where(on, fd, 0.0)).max(initial=0.0), op=max)
+            err = np.abs(np.where(on, Jv.array - fd, 0.0)).max(initial=0.0)
+            assert comm.allreduce(err, op=max) <= 1e-6 * scale + 1e-9, (kind, rows)
