@@ -34,10 +34,13 @@ from typing import Any
 from mpi4py import MPI
 
 import cffi
+import dolfinx
 import dolfinx.fem
 import ufl
+from dolfinx.fem import IntegralType
+from dolfinx.fem.forms import _ufl_to_dolfinx_domain, form_cpp_class, get_integration_domains
 
-__all__ = ["chain_rule_forms", "stand_ins"]
+__all__ = ["chain_rule_forms", "is_mapped"]
 
 #: UFCx integral types in the order of ``form_integral_offsets``
 _RESTRICTIONS = {0: 1, 1: 1, 2: 2, 3: 1, 4: 1}
@@ -136,46 +139,11 @@ class _Arg:
     bs4: int
     bs3: int
     group: dolfinx.fem.Function | None  # the group's y function (T's data), or None
+    space: Any  # the argument's space in the form on x
 
 
 def _layout(V: Any) -> tuple[int, int]:
     return V.dofmap.dof_layout.num_dofs, V.dofmap.bs
-
-
-def _replacement(arg: ufl.Argument, V3: Any) -> tuple[ufl.Argument, ufl.core.expr.Expr]:
-    """The x-space argument standing for ``arg`` and (u1, u2, theta, theta) of it."""
-    new = ufl.Argument(V3, arg.number(), arg.part())
-    return new, ufl.as_vector([new[0], new[1], new[2], new[2]])
-
-
-def _stand_in(form: ufl.Form, mapping: dict[Any, Any], extra: list[Any]) -> ufl.Form:
-    """``form`` on the x arguments, with all its coefficients and constants and ``extra``.
-
-    It is never compiled (its UFCx form is the wrapped one): DOLFINx reads its arguments,
-    coefficients, constants and subdomains. ``ufl.replace`` expands the derivatives, which
-    may drop a coefficient or constant the compiled kernels still count on: a term that is
-    zero (never evaluated) keeps each in the form.
-    """
-    new = ufl.replace(form, mapping)
-    wanted = [*form.coefficients(), *extra, *form.constants()]
-    have = [*new.coefficients(), *new.constants()]
-    missing = [f for f in wanted if all(f is not c for c in have)]
-    if missing:
-        itg = new.integrals()[0]
-        measure = ufl.Measure(
-            itg.integral_type(), domain=itg.ufl_domain(), subdomain_id=itg.subdomain_id(),
-            metadata=itg.metadata(), subdomain_data=itg.subdomain_data(),
-        )  # fmt: skip
-        interior = itg.integral_type() == "interior_facet"
-        term: Any = 1
-        for a in new.arguments():
-            term = term * (a("+") if interior else a)[(0,) * len(a.ufl_shape)]
-        for f in missing:
-            value = f("+") if interior and not isinstance(f, ufl.Constant) else f
-            value = value[(0,) * len(f.ufl_shape)] if f.ufl_shape else value
-            term = term * value - term * value
-        new = new + term * measure
-    return new
 
 
 def _compile(source: str, decl: str, comm: MPI.Comm, root: Path) -> Any:
@@ -221,28 +189,27 @@ def _compile(source: str, decl: str, comm: MPI.Comm, root: Path) -> Any:
 
 
 class _Wrapped:
-    """The wrapped UFCx forms and what must stay alive while they are used."""
+    """The forms on x and what must stay alive while they are used."""
 
     def __init__(self) -> None:
         self.keep: list[Any] = []
-        self.forms: dict[int, tuple[Any, Any, Any]] = {}
+        self.forms: dict[int, dolfinx.fem.Form] = {}
 
 
 @dataclass
 class _Plan:
-    """One form in y and its stand-in in x.
+    """One form in y, to be made on x's spaces.
 
-    Its coefficients in UFCx order with the groups' y appended: their positions in the
-    stand-in's coefficients and their offsets in the packed data.
+    Its coefficients in UFCx order with the groups' y appended, and their offsets in the
+    packed coefficient data.
     """
 
+    form: ufl.Form
     ufcx_form: Any
     module: Any
-    stand: ufl.Form
     specs: list[_Arg]
-    extra: list[Any]
+    coefficients: list[Any]
     n: int  # the compiled form's own coefficients
-    positions: list[int]
     offsets: list[int]
 
     def integrals(self) -> list[tuple[int, int]]:
@@ -257,52 +224,66 @@ class _Plan:
         R = _RESTRICTIONS[integral_type]
         off = [-1, -1]
         if s.group is not None:  # the appended copy: packed in every integral
-            k = self.n + next(i for i, c in enumerate(self.extra) if c is s.group)
+            k = next(
+                i for i in range(self.n, len(self.coefficients)) if self.coefficients[i] is s.group
+            )
             o = self.offsets
             off = [o[k], -1] if R == 1 else [2 * o[k], o[k] + o[k + 1]]
         return f"{{{R}, {s.nodes}, {s.bs4}, {s.bs3}, {{{off[0]}, {off[1]}}}}}"
 
 
+def _mapped_group(
+    V: Any, x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function]
+) -> tuple[dolfinx.fem.Function, dolfinx.fem.Function] | None:
+    """(x, y) of the block whose y space is ``V``, if it has the half-angle map."""
+    return next(
+        ((fx, fy) for fx, fy in zip(x, y, strict=True) if fx is not fy and fy.function_space is V),
+        None,
+    )
+
+
+def is_mapped(form: ufl.Form, x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function]) -> bool:
+    """Some argument of ``form`` is a mapped group's (its form on x is the chain rule)."""
+    return any(_mapped_group(a.ufl_function_space(), x, y) for a in form.arguments())
+
+
 def _plan(
-    form_y: ufl.Form, stand: ufl.Form, compiled: dict[int, tuple[Any, Any]],
+    form: ufl.Form, compiled: dict[int, tuple[Any, Any]],
     x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function],
 ) -> _Plan:  # fmt: skip
-    ufcx_form, module = compiled[id(form_y)]
+    ufcx_form, module = compiled[id(form)]
     specs = []
-    for a4, a3 in zip(form_y.arguments(), stand.arguments(), strict=True):
-        V4 = a4.ufl_function_space()
+    for a in form.arguments():
+        V4 = a.ufl_function_space()
         nodes, bs4 = _layout(V4)
-        _, bs3 = _layout(a3.ufl_function_space())
-        mapped = [fy for fx, fy in zip(x, y, strict=True) if fx is not fy]
-        group = next((f for f in mapped if f.function_space is V4), None)
-        specs.append(_Arg(nodes, bs4, bs3, group))
-    extra: list[Any] = []
-    for s in specs:
-        if s.group is not None and all(s.group is not f for f in extra):
-            extra.append(s.group)
+        pair = _mapped_group(V4, x, y)
+        if pair is None:
+            specs.append(_Arg(nodes, bs4, bs4, None, V4))
+        else:
+            V3 = pair[0].function_space
+            specs.append(_Arg(nodes, bs4, _layout(V3)[1], pair[1], V3))
     n = ufcx_form.num_coefficients
-    own = form_y.coefficients()
-    coefficients = [own[ufcx_form.original_coefficient_positions[i]] for i in range(n)] + extra
-    stand_coefficients = stand.coefficients()
-    positions = [
-        next(k for k, c in enumerate(stand_coefficients) if c is f) for f in coefficients
-    ]
+    own = form.coefficients()
+    coefficients = [own[ufcx_form.original_coefficient_positions[i]] for i in range(n)]
+    for s in specs:
+        if s.group is not None and all(s.group is not f for f in coefficients[n:]):
+            coefficients.append(s.group)
     sizes = [_layout(f.function_space)[0] * _layout(f.function_space)[1] for f in coefficients]
     offsets = [sum(sizes[:k]) for k in range(len(sizes) + 1)]
-    return _Plan(ufcx_form, module, stand, specs, extra, n, positions, offsets)
+    return _Plan(form, ufcx_form, module, specs, coefficients, n, offsets)
 
 
 def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
-    """A UFCx form like the plan's, on x's spaces, with the wrapped kernels ``pointers``."""
+    """A UFCx form like the plan's with the wrapped kernels ``pointers``, y appended."""
     old, ffi = plan.ufcx_form, plan.module.ffi
     new = ffi.new("ufcx_form*")
     shared = ("signature", "rank", "num_constants", "constant_ranks", "constant_shapes",
               "constant_name_map", "form_integral_ids", "form_integral_offsets")  # fmt: skip
     for field in shared:
         setattr(new, field, getattr(old, field))
-    m = plan.n + len(plan.extra)
+    m = len(plan.coefficients)
     new.num_coefficients = m
-    positions = ffi.new("int[]", plan.positions)
+    positions = ffi.new("int[]", list(range(m)))
     names = [ffi.new("char[]", f"w{i}".encode()) for i in range(m)]
     name_map = ffi.new("char*[]", names)
     hashes = ffi.new("uint64_t[]", max(1, old.rank))  # 0: DOLFINx checks no element
@@ -313,7 +294,7 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
         itg = ffi.new("ufcx_integral*")
         enabled = ffi.new(
             "bool[]", [bool(was.enabled_coefficients[i]) for i in range(plan.n)]
-            + [True] * len(plan.extra),
+            + [True] * (m - plan.n),
         )  # fmt: skip
         itg.enabled_coefficients = enabled
         itg.tabulate_tensor_float64 = ffi.cast("ufcx_tabulate_tensor_float64*", pointer)
@@ -329,30 +310,61 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
     return new[0]
 
 
+def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfinx.fem.Form:
+    """The DOLFINx form on x (what :func:`dolfinx.fem.form` does, from the y form's data)."""
+    form = plan.form
+    (domain,) = list(form.subdomain_data().keys())
+    data = form.subdomain_data()[domain]
+    ids: dict[str, list[int]] = {key: [] for key in data}
+    offsets = [ufcx_form.form_integral_offsets[i] for i in range(len(IntegralType) + 1)]
+    for i in range(len(offsets) - 1):
+        for j in range(offsets[i], offsets[i + 1]):
+            ids[IntegralType(i).name].append(ufcx_form.form_integral_ids[j])
+    subdomains = {
+        _ufl_to_dolfinx_domain[key]: get_integration_domains(
+            _ufl_to_dolfinx_domain[key], value[0], ids[key]
+        )
+        for key, value in data.items()
+    }
+    ffi = plan.module.ffi
+    cpp = form_cpp_class(dolfinx.default_scalar_type)(
+        [ffi.cast("uintptr_t", ffi.addressof(ufcx_form))],
+        [s.space._cpp_object for s in plan.specs],
+        [c._cpp_object for c in plan.coefficients],
+        [c._cpp_object for c in form.constants()],
+        subdomains,
+        [m._cpp_object for m in entity_maps],
+        domain.ufl_cargo(),
+    )
+    return dolfinx.fem.Form(cpp, ufcx_form, None, plan.module)
+
+
 def chain_rule_forms(
-    forms: list[tuple[ufl.Form, ufl.Form]],
+    forms: list[ufl.Form],
     compiled: dict[int, tuple[Any, Any]],
     x: list[dolfinx.fem.Function],
     y: list[dolfinx.fem.Function],
+    entity_maps: list[Any],
     comm: MPI.Comm,
     cache: Path,
 ) -> _Wrapped:
-    """UFCx forms of x's stand-ins: the y forms' integrals with T_e applied.
+    """The forms on x of the y ``forms``: their integrals with T_e applied.
 
     Args:
-        forms: pairs (form in y, its stand-in in x from :func:`stand_ins`).
-        compiled: ``id`` of each y form -> (UFCx form, its module).
+        forms: compiled forms in y with an argument of a mapped group (:func:`is_mapped`).
+        compiled: ``id`` of each form -> (UFCx form, its module).
         x: Newton's unknown functions, per block.
         y: the forms' functions, per block (``x``'s own where there is no map).
+        entity_maps: those of the forms' meshes.
         comm: the communicator (the C module is compiled on rank 0 first).
         cache: the JIT cache folder.
 
     Returns:
-        ``forms`` maps ``id`` of each stand-in to what :func:`fenicsbeam.jit.forms` hands to
-        DOLFINx; the object must outlive the forms.
+        ``forms`` maps ``id`` of each y form to its DOLFINx form on x; the object must
+        outlive them.
     """
     wrapped = _Wrapped()
-    plans = [_plan(f, stand, compiled, x, y) for f, stand in forms]
+    plans = [_plan(f, compiled, x, y) for f in forms]
     pieces: list[str] = []
     jobs: list[tuple[Any, Any]] = []  # (module, original integral), per wrapper
     for plan in plans:
@@ -363,7 +375,9 @@ def chain_rule_forms(
             cols = plan.spec(plan.specs[1], t) if len(plan.specs) == 2 else None
             pieces.append(
                 _WRAPPER.format(
-                    k=len(jobs), rows=plan.spec(plan.specs[0], t), size=size,
+                    k=len(jobs),
+                    rows=plan.spec(plan.specs[0], t),
+                    size=size,
                     cols_decl=f"static const fb_arg cols = {cols};" if cols else "",
                     cols="&cols" if cols else "NULL",
                 )  # fmt: skip
@@ -391,26 +405,7 @@ def chain_rule_forms(
     k = 0
     for plan in plans:
         count = len(plan.integrals())
-        form = _ufcx_form(plan, pointers[k : k + count], wrapped.keep)
+        ufcx_form = _ufcx_form(plan, pointers[k : k + count], wrapped.keep)
         k += count
-        wrapped.forms[id(plan.stand)] = (form, plan.module, (None, None))
+        wrapped.forms[id(plan.form)] = _dolfinx_form(plan, ufcx_form, entity_maps)
     return wrapped
-
-
-def stand_ins(
-    form_y: ufl.Form, x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function]
-) -> ufl.Form | None:
-    """``form_y`` on x's arguments (``None``: no argument of it is a mapped group's)."""
-    mapping: dict[Any, Any] = {}
-    extra: list[Any] = []
-    for a in form_y.arguments():
-        V4 = a.ufl_function_space()
-        for fx, fy in zip(x, y, strict=True):
-            if fx is not fy and fy.function_space is V4:
-                _, expr = _replacement(a, fx.function_space)
-                mapping[a] = expr
-                if all(fy is not f for f in extra):
-                    extra.append(fy)
-    if not mapping:
-        return None
-    return _stand_in(form_y, mapping, extra)

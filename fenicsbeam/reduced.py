@@ -197,7 +197,9 @@ class HalfAngleNewton:
         dolfinx.fem.petsc.assemble_vector(by, self._F_D)  # type: ignore[arg-type]
         by.ghostUpdate(addv=_ADD, mode=_REVERSE)
         r = by.array_r
-        d = J.createVecLeft()
+        if getattr(self, "_d", None) is None:
+            self._d = J.createVecLeft()
+        d = self._d
         values = np.zeros(self._offsets[-1])
         for k, (mapped, u) in enumerate(zip(self._mapped, self._x, strict=True)):
             if not mapped:
@@ -211,4 +213,10 @@ class HalfAngleNewton:
         values[self._constrained()] = 0.0  # (rows of 1 there)
         d.array_w[:] = values
         J.setDiagonal(d, addv=_ADD)
-        d.destroy()
+
+    def __del__(self) -> None:
+        """Destroy the PETSc vectors made here."""
+        for name in ("_by", "_d"):
+            v = getattr(self, name, None)
+            if v is not None:
+                v.destroy()

@@ -23,7 +23,6 @@ import dolfinx.fem
 import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
-import ufl
 
 from fenicsbeam import jit as jit_forms
 from fenicsbeam import nodal
@@ -159,7 +158,6 @@ class Solver:
         compiled = jit_forms.compiled_forms(parts, jit, comm)
         if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
             F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
-            compiled.update(self._chain_rule.forms)
         self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
@@ -202,28 +200,24 @@ class Solver:
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
 
     def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
-        """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py)."""
+        """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
+
+        Forms without an argument of a mapped group are left as they are.
+        """
         x, y = self.problem.unknowns, self.problem.form_unknowns
-        pairs: list[tuple[ufl.Form, ufl.Form]] = []
-
-        def on_x(f: ufl.Form | None) -> ufl.Form | None:
-            if f is None:
-                return None
-            stand = nodal.stand_ins(f, x, y)
-            if stand is None:
-                return f
-            pairs.append((f, stand))
-            return stand
-
-        if isinstance(F, list):
-            F, J = [on_x(f) for f in F], [[on_x(b) for b in row] for row in J]
-        else:
-            F, J = on_x(F), on_x(J)
-        kernels = {k: (v[0], v[1]) for k, v in compiled.items()}
+        mapped = [f for f in jit_forms.leaves([F, J]) if nodal.is_mapped(f, x, y)]
+        kernels = {id(f): compiled[id(f)][:2] for f in mapped}
         wrapped = nodal.chain_rule_forms(
-            pairs, kernels, x, y, self.problem.beam_mesh.comm, cache_dir()
-        )
-        return F, J, wrapped
+            mapped, kernels, x, y, self.problem.entity_maps, self.problem.beam_mesh.comm,
+            cache_dir(),
+        )  # fmt: skip
+
+        def on_x(f: Any) -> Any:
+            if isinstance(f, list):
+                return [on_x(g) for g in f]
+            return wrapped.forms.get(id(f), f) if f is not None else None
+
+        return on_x(F), on_x(J), wrapped
 
     def _predict_stresses(self) -> None:
         """Move the ``"mip"`` tangent's last iterate on before each Newton matrix."""
