@@ -18,24 +18,23 @@ assembled apart (a vector in :math:`y`).
 
 from __future__ import annotations
 
-import contextlib
+import ctypes
 import hashlib
-import importlib.machinery
-import importlib.util
-import io
 import os
 import shlex
+import shutil
 import subprocess
 import sysconfig
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from mpi4py import MPI
 
-import cffi
 import dolfinx
 import dolfinx.fem
+import numpy as np
 import ufl
 from dolfinx.fem import IntegralType
 from dolfinx.fem.forms import _ufl_to_dolfinx_domain, form_cpp_class, get_integration_domains
@@ -115,20 +114,59 @@ static void fb_apply(double* restrict A, const double* restrict A4, const double
 }
 """
 
-_WRAPPER = r"""
-static fb_kernel* fb_kernel_{k};
-void fb_wrap_{k}(double* restrict A, const double* restrict w, const double* restrict c,
-                 const double* restrict x, const int* restrict e, const uint8_t* restrict p,
-                 void* d)
-{{
-  static const fb_arg rows = {rows};
-  {cols_decl}
-  double A4[{size}];
-  memset(A4, 0, sizeof(A4));
-  fb_kernel_{k}(A4, w, c, x, e, p, d);
-  fb_apply(A, A4, w, &rows, {cols});
-}}
+#: Wrappers per library (a copy of the library is loaded when a process needs more).
+SLOTS = 256
+
+_SLOT_CODE = r"""
+#define FB_SLOTS SLOTS_
+static fb_kernel* fb_kernels[FB_SLOTS];
+static fb_arg fb_rows[FB_SLOTS], fb_cols[FB_SLOTS];
+static int fb_rank[FB_SLOTS], fb_size[FB_SLOTS];
+
+void fb_set(int k, uintptr_t kernel, int rank, const int* rows, const int* cols)
+{
+  fb_kernels[k] = (fb_kernel*)kernel;
+  fb_rank[k] = rank;
+  fb_rows[k] = (fb_arg){rows[0], rows[1], rows[2], rows[3], {rows[4], rows[5]}};
+  fb_size[k] = rows[0] * rows[1] * rows[2];
+  if (rank == 2)
+  {
+    fb_cols[k] = (fb_arg){cols[0], cols[1], cols[2], cols[3], {cols[4], cols[5]}};
+    fb_size[k] *= cols[0] * cols[1] * cols[2];
+  }
+}
+
+static void fb_run(int k, double* restrict A, const double* restrict w,
+                   const double* restrict c, const double* restrict x,
+                   const int* restrict e, const uint8_t* restrict p, void* d)
+{
+  double A4[4096];
+  memset(A4, 0, sizeof(double) * fb_size[k]);
+  fb_kernels[k](A4, w, c, x, e, p, d);
+  fb_apply(A, A4, w, &fb_rows[k], fb_rank[k] == 2 ? &fb_cols[k] : NULL);
+}
+
+#define FB_WRAP(k)                                                                    \
+  static void fb_wrap_##k(double* restrict A, const double* restrict w,              \
+                          const double* restrict c, const double* restrict x,        \
+                          const int* restrict e, const uint8_t* restrict p, void* d) \
+  {                                                                                  \
+    fb_run(k, A, w, c, x, e, p, d);                                                  \
+  }
 """
+
+#: Largest element tensor in y (doubles) and x-layout size per argument the C code holds.
+_MAX_TENSOR, _MAX_ROWS = 4096, 128
+
+
+def _library_source() -> str:
+    wraps = "".join(f"FB_WRAP({k})\n" for k in range(SLOTS))
+    table = ", ".join(f"fb_wrap_{k}" for k in range(SLOTS))
+    return (
+        _HELPERS + _SLOT_CODE.replace("SLOTS_", str(SLOTS)) + wraps
+        + f"fb_kernel* const fb_wrappers[FB_SLOTS] = {{{table}}};\n"
+        + "uintptr_t fb_wrapper(int k) { return (uintptr_t)fb_wrappers[k]; }\n"
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -146,27 +184,29 @@ def _layout(V: Any) -> tuple[int, int]:
     return V.dofmap.dof_layout.num_dofs, V.dofmap.bs
 
 
-def _compile(source: str, decl: str, comm: MPI.Comm, root: Path) -> Any:
-    """The wrappers' C module: compiled once (rank 0 first), cached by its source."""
-    name = "fenicsbeam_nodal_" + hashlib.sha256(source.encode()).hexdigest()[:24]
+def _build(comm: MPI.Comm, root: Path) -> Path:
+    """The wrappers' shared library (plain C, the same for every problem), built once."""
+    source = _library_source()
+    name = "fenicsbeam_nodal_" + hashlib.sha256(source.encode()).hexdigest()[:16]
     folder = root / hashlib.sha256(name.encode()).hexdigest()[:2]
-    suffix = sysconfig.get_config_var("EXT_SUFFIX")
-    target = folder / f"{name}{suffix}"
+    target = folder / f"{name}.so"
     error = ""
     if comm.rank == 0 and not target.exists():
         folder.mkdir(parents=True, exist_ok=True)
-        builder = cffi.FFI()
-        builder.set_source(name, source)
-        builder.cdef(decl)
         c_file = folder / f"{name}.{os.getpid()}.c"
-        with contextlib.redirect_stdout(io.StringIO()):  # ("generating ...")
-            builder.emit_c_code(str(c_file))
+        c_file.write_text(source)
+        partial = folder / f"{name}.{os.getpid()}.so"
         compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
-        partial = folder / f"{name}.{os.getpid()}{suffix}"
         command = [
-            *compiler, "-shared", "-fPIC", "-O2", "-std=c17",
-            f"-I{sysconfig.get_paths()['include']}", str(c_file), "-o", str(partial),
-        ]  # fmt: skip
+            *compiler,
+            "-shared",
+            "-fPIC",
+            "-O2",
+            "-std=c17",
+            str(c_file),
+            "-o",
+            str(partial),
+        ]
         run = subprocess.run(command, capture_output=True)
         c_file.unlink(missing_ok=True)
         if run.returncode != 0:
@@ -176,16 +216,41 @@ def _compile(source: str, decl: str, comm: MPI.Comm, root: Path) -> Any:
     error = comm.bcast(error, root=0)
     if error:
         raise RuntimeError(error)
-    finder = importlib.machinery.FileFinder(
-        str(folder), (importlib.machinery.ExtensionFileLoader, [suffix])
-    )
-    finder.invalidate_caches()
-    spec = finder.find_spec(name)
-    if spec is None or spec.loader is None:
-        raise ModuleNotFoundError(f"JIT: {target} was not built")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return target
+
+
+class _Libraries:
+    """The loaded copies of the wrappers' library and their free slots (per process)."""
+
+    def __init__(self) -> None:
+        self.loaded: list[ctypes.CDLL] = []
+        self.free: list[tuple[int, int]] = []  # (library, slot)
+
+    def acquire(self, count: int, comm: MPI.Comm, root: Path) -> list[tuple[ctypes.CDLL, int]]:
+        """``count`` free slots (collective: every rank loads the same copies)."""
+        target = _build(comm, root) if not self.loaded or len(self.free) < count else None
+        while len(self.free) < count:
+            assert target is not None
+            copy = target
+            if self.loaded:  # another copy: its own static tables (dlopen shares a path)
+                copy = target.with_name(f"{target.stem}.{os.getpid()}.{len(self.loaded)}.so")
+                shutil.copyfile(target, copy)
+            library = ctypes.CDLL(str(copy))
+            library.fb_wrapper.restype = ctypes.c_void_p
+            ints = ctypes.POINTER(ctypes.c_int)
+            library.fb_set.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints]
+            if copy != target:
+                copy.unlink()  # (loaded: the file is no longer needed)
+            self.free += [(len(self.loaded), k) for k in range(SLOTS)]
+            self.loaded.append(library)
+        taken, self.free = self.free[:count], self.free[count:]
+        return [(self.loaded[i], k) for i, k in taken]
+
+    def release(self, slots: list[tuple[int, int]]) -> None:
+        self.free += slots
+
+
+_LIBRARIES = _Libraries()
 
 
 class _Wrapped:
@@ -219,8 +284,8 @@ class _Plan:
             (j, t) for t in range(len(_RESTRICTIONS)) for j in range(offsets[t], offsets[t + 1])
         ]
 
-    def spec(self, s: _Arg, integral_type: int) -> str:
-        """The C initialiser of ``fb_arg`` for an argument in one integral."""
+    def spec(self, s: _Arg, integral_type: int) -> tuple[int, int, int, int, int, int]:
+        """``fb_arg`` of an argument in one integral: R, nodes, bs in y and x, offsets."""
         R = _RESTRICTIONS[integral_type]
         off = [-1, -1]
         if s.group is not None:  # the appended copy: packed in every integral
@@ -229,7 +294,7 @@ class _Plan:
             )
             o = self.offsets
             off = [o[k], -1] if R == 1 else [2 * o[k], o[k] + o[k + 1]]
-        return f"{{{R}, {s.nodes}, {s.bs4}, {s.bs3}, {{{off[0]}, {off[1]}}}}}"
+        return (R, s.nodes, s.bs4, s.bs3, off[0], off[1])
 
 
 def _mapped_group(
@@ -365,43 +430,25 @@ def chain_rule_forms(
     """
     wrapped = _Wrapped()
     plans = [_plan(f, compiled, x, y) for f in forms]
-    pieces: list[str] = []
-    jobs: list[tuple[Any, Any]] = []  # (module, original integral), per wrapper
-    for plan in plans:
-        for j, t in plan.integrals():
-            size = 1
-            for s in plan.specs:
-                size *= _RESTRICTIONS[t] * s.nodes * s.bs4
-            cols = plan.spec(plan.specs[1], t) if len(plan.specs) == 2 else None
-            pieces.append(
-                _WRAPPER.format(
-                    k=len(jobs),
-                    rows=plan.spec(plan.specs[0], t),
-                    size=size,
-                    cols_decl=f"static const fb_arg cols = {cols};" if cols else "",
-                    cols="&cols" if cols else "NULL",
-                )  # fmt: skip
-            )
-            jobs.append((plan.module, plan.ufcx_form.form_integrals[j]))
+    jobs = [(plan, j, t) for plan in plans for j, t in plan.integrals()]
     if not jobs:
         return wrapped
-    setters = "".join(
-        f"void fb_set_{k}(uintptr_t p) {{ fb_kernel_{k} = (fb_kernel*)p; }}\n"
-        for k in range(len(jobs))
-    )
-    decl = "".join(
-        f"void fb_wrap_{k}(double*, const double*, const double*, const double*, const int*, "
-        f"const uint8_t*, void*);\nvoid fb_set_{k}(uintptr_t p);\n"
-        for k in range(len(jobs))
-    )
-    library = _compile(_HELPERS + "".join(pieces) + setters, decl, comm, cache)
-    wffi, wlib = library.ffi, library.lib
-    wrapped.keep.append(library)
+    slots = _LIBRARIES.acquire(len(jobs), comm, cache)
+    numbers = [(_LIBRARIES.loaded.index(lib), k) for lib, k in slots]
+    weakref.finalize(wrapped, _LIBRARIES.release, numbers)
     pointers = []
-    for k, (module, integral) in enumerate(jobs):
-        original = int(module.ffi.cast("uintptr_t", integral.tabulate_tensor_float64))
-        getattr(wlib, f"fb_set_{k}")(original)
-        pointers.append(int(wffi.cast("uintptr_t", wffi.addressof(wlib, f"fb_wrap_{k}"))))
+    for (plan, j, t), (library, k) in zip(jobs, slots, strict=True):
+        specs = [plan.spec(s, t) for s in plan.specs]
+        size = int(np.prod([s[0] * s[1] * s[2] for s in specs]))
+        if size > _MAX_TENSOR or any(s[0] * s[1] * s[3] > _MAX_ROWS for s in specs):
+            raise ValueError(f"half-angle: an element tensor of {size} entries is too large")
+        rows = (ctypes.c_int * 6)(*specs[0])
+        cols = (ctypes.c_int * 6)(*(specs[1] if len(specs) == 2 else [0] * 6))
+        integral = plan.ufcx_form.form_integrals[j]
+        kernel = int(plan.module.ffi.cast("uintptr_t", integral.tabulate_tensor_float64))
+        library.fb_set(k, kernel, len(specs), rows, cols)
+        pointers.append(int(library.fb_wrapper(k)))
+        wrapped.keep.append(library)
     k = 0
     for plan in plans:
         count = len(plan.integrals())
