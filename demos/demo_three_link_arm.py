@@ -51,9 +51,8 @@ from fenicsbeam.solver import jit_options, solve
 comm = MPI.COMM_WORLD
 here = Path(__file__).resolve().parent
 scene = fenicsbeam.load_scene(here.parent / "meshes" / "three_link_arm.toml")
-# The arm is planar, which `solve` would hand to the planar formulation (the same answer);
-# the checks below integrate the 3D problem's fields (r, f) in UFL, so ask for it.
-scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, formulation="3d"))
+# The arm is planar: `solve` hands it to the planar formulation (3 unknowns per node, the 3D
+# answers to round-off), whose groups expose the same 3D position r as the 3D problem's.
 names = [b.name for b in scene.beams]  # upper, fore, hand: the arm from base to tip
 joint_names = [j.name for j in scene.joints]  # elbow, wrist
 springs = np.array([scene.supports[0].stiffness, *(j.stiffness for j in scene.joints)])
@@ -79,7 +78,8 @@ def stiffened(scene: Scene, factor: float) -> Scene:
 # ## The FE solution and its moments
 #
 # `link_moments` assembles $Q_j = e_z\cdot\int_{\text{link } j} r\times f\,ds$ for each link
-# with an indicator field $\chi_j$ (one form, compiled once, assembled three times); with
+# with an indicator field $\chi_j$ and the links' weights $f$ as a cellwise 3D field (one
+# form, compiled once, assembled three times); with
 # $\int_{\text{link } j} f\,ds = f l_j$, the moment about $p_i$ is
 # $Q_j - e_z\cdot(p_i \times f l_j)$.
 
@@ -88,9 +88,9 @@ def link_moments(problem: BeamProblem) -> np.ndarray:
     """Q_j for every link (collective; the same on every rank)."""
     msh = problem.beam_mesh.mesh
     chi = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0)))
-    integrand = sum(
-        ufl.cross(g.r, problem.f)[2] * chi * problem.jac * g.dx for g in problem.groups
-    )
+    f = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3,))))
+    cellwise(f, weights[problem.beam_mesh.cell_beam])
+    integrand = sum(ufl.cross(g.r, f)[2] * chi * problem.jac * g.dx for g in problem.groups)
     form = dolfinx.fem.form(integrand, entity_maps=problem.entity_maps, jit_options=jit_options())
     Q = np.zeros(len(problem.scene.beams))
     for j in range(len(Q)):
