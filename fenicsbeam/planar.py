@@ -658,9 +658,11 @@ class PlanarProblem(ChainProblem):
             q_f0 = frame_to_quaternion(f0)[0]
             q_back = np.concatenate([[np.cos(beta / 2)], -np.sin(beta / 2) * n])
             q_e1 = _qmul(q_back, q_f0)
-            for k in np.flatnonzero(ref.node_beam == b):
-                rel = _qmul(q0[k], _conj(q_e1))
-                values[k] = rel[0], rel[1:] @ n
+            k = np.flatnonzero(ref.node_beam == b)
+            e = _conj(q_e1)  # rel = q0 e (Hamilton product, all the beam's nodes at once)
+            a0, av = q0[k, 0], q0[k, 1:]
+            values[k, 0] = a0 * e[0] - av @ e[1:]
+            values[k, 1] = (a0[:, None] * e[1:] + e[0] * av + np.cross(av, e[1:])) @ n
         return rho
 
     def _define_group(self, group: Group) -> PlanarGroup:
