@@ -1,4 +1,4 @@
-r"""Planar scenes: three unknowns per node, the 3D model restricted to the plane.
+r"""Planar scenes: three unknowns per node, the 3D discretisation restricted to the plane.
 
 A scene is *planar* (:func:`is_planar`) when every reference centreline lies in one plane
 (normal :math:`n`), every force and distributed force lies in it, every moment is along
@@ -13,13 +13,20 @@ out-of-plane buckling is not checked, here or in 3D.)
 Plane basis :math:`(e_1, e_2, n)`, right-handed. Unknowns per node: the in-plane displacement
 :math:`u = (u_1, u_2)` and the rotation about :math:`n` from the reference frame, as
 
-* ``rotation="angle"`` (the default, 3 per node): the angle :math:`\theta`, additive, no gauge;
+* ``rotation="half-angle"`` (the default, 3 per node): the nodal angle :math:`\theta_i`; the
+  forms are those of ``"quaternion"`` without the gauge, on the quaternion interpolated from
+  the nodal unit pairs :math:`(\cos\tfrac{\theta_i}{2}, \sin\tfrac{\theta_i}{2})`, and Newton
+  runs on the angles through the chain rule (:mod:`fenicsbeam.reduced`,
+  :mod:`fenicsbeam.nodal`);
 * ``rotation="quaternion"`` (5 per node): the half-angle pair :math:`(c, s)` of the 3D
-  quaternion :math:`q = (c, s\,n)` and its gauge multiplier. This is exactly the 3D
-  discretisation restricted to the plane (the same interpolation of the rotation), so its
-  answers equal :class:`~fenicsbeam.problem.BeamProblem`'s to solver tolerance; ``"angle"``
-  interpolates the angle instead of the quaternion, which changes the answer at the level of
-  the discretisation error (both converge to the same solution; the tests check the rate).
+  quaternion :math:`q = (c, s\,n)` and its gauge multiplier;
+* ``rotation="angle"`` (3 per node): the angle :math:`\theta` interpolated, additive.
+
+``"half-angle"`` and ``"quaternion"`` are exactly the 3D discretisation restricted to the
+plane (the same interpolation of the rotation), so their answers equal
+:class:`~fenicsbeam.problem.BeamProblem`'s to solver tolerance; ``"angle"`` interpolates the
+angle instead of the quaternion, which changes the answer at the level of the
+discretisation error (both converge to the same solution; the tests check the rate).
 
 With :math:`R` the rotation by :math:`\theta` about :math:`n` and the reference frame
 :math:`\Lambda_0` (its tangent :math:`t_0`, in-plane normal :math:`n_0 = n\times t_0`,
@@ -546,7 +553,7 @@ class PlanarProblem(ChainProblem):
         load_factor: :class:`dolfinx.fem.Constant` scaling every load, 0 to 1.
         tau, jac: chord direction and ds/dx (DG0 on the parent mesh).
         energy: total potential (UFL form; every load is conservative in the plane).
-        gauge: the quaternion's gauge term (``None`` for ``"angle"``).
+        gauge: the quaternion's gauge term (``None`` for ``"half-angle"`` and ``"angle"``).
         virtual_work: per unknown block, ``None`` (no non-conservative loads in the plane).
         bcs: Dirichlet conditions; a list that may change between solves, never re-created.
         stops: touched end stops, joint index -> offset.
