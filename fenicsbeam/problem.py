@@ -381,22 +381,27 @@ class ChainProblem:
         other = self.residual(strain=False)
         work = []
         for i, g in enumerate(self.groups):
-            previous, step = self.predictor.previous[i], self.predictor.step[i]
             density: Any = 0
-            for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True):
-                predicted = C * (e_k + ufl.derivative(e_k, previous, step))
+            for _, e, predicted in self._predicted_stresses(i):
                 density += predicted * ufl.derivative(e, g.w, g.test)
             work.append(sum_forms([other[i], density * self.jac * g.dx]))
         return work + F[G:]
 
+    def _predicted_stresses(self, i: int) -> list[tuple[Any, Any, Any]]:
+        """(C, e, C (e_k + de_k[x - x_k])) of each strain of group ``i`` (``"mip"``)."""
+        g = self.groups[i]
+        previous, step = self.predictor.previous[i], self.predictor.step[i]
+        return [
+            (C, e, C * (e_k + ufl.derivative(e_k, previous, step)))
+            for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True)
+        ]
+
     def _strain_tangent(self, i: int) -> ufl.Form:
         """The strain energy's block of the ``"mip"`` tangent of group ``i``."""
         g = self.groups[i]
-        previous, step = self.predictor.previous[i], self.predictor.step[i]
         trial = ufl.TrialFunction(g.W)
         density: Any = 0
-        for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True):
-            predicted = C * (e_k + ufl.derivative(e_k, previous, step))
+        for C, e, predicted in self._predicted_stresses(i):
             de = ufl.derivative(e, g.w, g.test)
             density += C * ufl.derivative(e, g.w, trial) * de
             density += predicted * ufl.derivative(de, g.w, trial)
