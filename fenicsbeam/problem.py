@@ -201,12 +201,17 @@ class StressPredictor:
         ]
         for f, previous in zip(unknowns, self.previous, strict=True):
             previous.x.array[:] = f.x.array  # (the boundary lifting assembles with these too)
-        self._anchor = [f.x.array.copy() for f in unknowns]
+        self._track(unknowns)
+
+    def _track(self, functions: list[dolfinx.fem.Function]) -> None:
+        """Hold the anchored and the last iterate as copies of ``functions``' arrays."""
+        self.tracked = functions
+        self._anchor = [f.x.array.copy() for f in functions]
         self._last = [a.copy() for a in self._anchor]
 
     def anchor(self) -> None:
         """The current state is the one to linearise about (a converged one)."""
-        for a, last, f in zip(self._anchor, self._last, self.unknowns, strict=True):
+        for a, last, f in zip(self._anchor, self._last, self.tracked, strict=True):
             a[:] = f.x.array
             last[:] = f.x.array
 

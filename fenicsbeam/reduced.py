@@ -72,14 +72,7 @@ class HalfAnglePredictor(StressPredictor):
     def __init__(self, nodal: list[dolfinx.fem.Function], unknowns: list[dolfinx.fem.Function]):
         super().__init__(unknowns)
         self.nodal = nodal
-        self._anchor = [f.x.array.copy() for f in nodal]
-        self._last = [a.copy() for a in self._anchor]
-
-    def anchor(self) -> None:
-        """The current state is the one to linearise about (a converged one)."""
-        for a, last, f in zip(self._anchor, self._last, self.nodal, strict=True):
-            a[:] = f.x.array
-            last[:] = f.x.array
+        self._track(nodal)  # the iterates are held in x
 
     def advance(self) -> None:
         """Before a Newton matrix at the current state: move the last iterate on."""
