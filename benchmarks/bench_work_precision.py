@@ -7,7 +7,8 @@ Run (warm JIT cache; about 5 min on a 2-core machine, ``--quick`` about 1 min)::
 Cases (the verification set-ups of ``tests/verification``):
 
 * ``elastica``: cantilever, perpendicular tip force P L^2 / EI = 10, EA = GA = 1e7 EI / L^2
-  (4 load steps).
+  (2 load steps), planar: solved as every planar scene is (``formulation = "auto"``, the
+  3-unknown "half-angle" problem).
   Reference: the planar Reissner rod with the same EA and GA (shooting, RK4 with Richardson
   extrapolation), which reduces to the elliptic-integral elastica when EA, GA -> oo (checked
   when the reference is made; the two differ by ~1e-6 L here, the stretch and shear).
@@ -22,7 +23,8 @@ made it in ``benchmarks/work_precision_reference.json`` (``--reference`` recompu
 Error = |tip - reference| / L, with L the total reference length.
 
 Every configuration runs in its own subprocess (its peak memory is its own), best of
-``--repeat`` (3) runs: warm set-up (``BeamProblem`` + ``Solver``, forms from the warm cache),
+``--repeat`` (3) runs: warm set-up (``discretise`` + ``Solver``, the formulation ``solve``
+would take, forms from the warm cache),
 solve, and inside the solve PETSc's events: residual assembly (SNESFunctionEval), Jacobian
 assembly (SNESJacobianEval), LU factorisation (PCSetUp) and triangular solves (KSPSolve).
 The cold JIT of a form set (case, degree: each case at P2 by default, ``--jit all`` for
@@ -118,8 +120,9 @@ CASES = {
 }
 
 # Load steps: like the peers', the fewest that converge at every degree and element count
-# with no failed attempt (the "mip" tangent; the exact one needed 10 and 12).
-STEPS = {"elastica": 4, "bend45": 2}
+# with no failed attempt (the "mip" tangent; the exact one needed 10 and 12). The planar
+# elastica converges in 2 (14 Newton iterations); its 3D problem needs 4 (24 iterations).
+STEPS = {"elastica": 2, "bend45": 2}
 
 # The references: a fine P3 solve and the next coarser one (their difference bounds the
 # reference's error).
@@ -287,8 +290,7 @@ def worker(case: str, degree: int, elements: int, repeat: int) -> dict[str, Any]
     from mpi4py import MPI
 
     import fenicsbeam  # noqa: F401
-    from fenicsbeam.problem import BeamProblem
-    from fenicsbeam.solver import Solver
+    from fenicsbeam.solver import Solver, discretise
 
     start_petsc_log()
     s = scene(case, degree, elements)
@@ -296,7 +298,7 @@ def worker(case: str, degree: int, elements: int, repeat: int) -> dict[str, Any]
     runs = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        problem = BeamProblem(s, MPI.COMM_SELF)
+        problem = discretise(s, MPI.COMM_SELF)
         solver = Solver(problem)
         t1 = time.perf_counter()
         before = event_snapshot()
@@ -319,6 +321,9 @@ def worker(case: str, degree: int, elements: int, repeat: int) -> dict[str, Any]
                 "iterations": report.newton_iterations,
                 "failed": report.failed_iterations,
                 "linear_solver": solver.linear_solver,
+                "formulation": f"planar, {problem.rotation}"
+                if hasattr(problem, "rotation")
+                else "3D",
                 "tip": tip.tolist(),
                 "unknowns": unknowns,
             }
@@ -345,12 +350,11 @@ def cold_worker(case: str, degree: int) -> dict[str, Any]:
     from mpi4py import MPI
 
     import fenicsbeam  # noqa: F401
-    from fenicsbeam.problem import BeamProblem
-    from fenicsbeam.solver import Solver
+    from fenicsbeam.solver import Solver, discretise
 
     s = scene(case, degree, 4)
     t0 = time.perf_counter()
-    solver = Solver(BeamProblem(s, MPI.COMM_SELF))
+    solver = Solver(discretise(s, MPI.COMM_SELF))
     return {
         "case": case,
         "degree": degree,
@@ -466,7 +470,9 @@ def tables(
         out.append(f"\n### {CASES[case].title}\n")
         ref = refs[case]
         out.append(
-            f"Reference: {ref['method']} (estimated error {ref['estimated_error']:.1e} L).\n"
+            f"Reference: {ref['method']} (estimated error {ref['estimated_error']:.1e} L). "
+            f"Solved as: {', '.join(sorted({r.get('formulation', '3D') for r in mine}))}; "
+            f"load steps: {', '.join(str(n) for n in sorted({r['steps'] for r in mine}))}.\n"
         )
         table = []
         for r in mine:

@@ -393,13 +393,20 @@ class ChainProblem:
         return work + F[G:]
 
     def _predicted_stresses(self, i: int) -> list[tuple[Any, Any, Any]]:
-        """(C, e, C (e_k + de_k[x - x_k])) of each strain of group ``i`` (``"mip"``)."""
-        g = self.groups[i]
-        previous, step = self.predictor.previous[i], self.predictor.step[i]
-        return [
-            (C, e, C * (e_k + ufl.derivative(e_k, previous, step)))
-            for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True)
-        ]
+        """(C, e, C (e_k + de_k[x - x_k])) of each strain of group ``i`` (``"mip"``).
+
+        Made once per group: the matrix and the half-angle residual share them (UFL
+        expressions of the last iterate's kinematics are a good part of the set-up).
+        """
+        made = self.__dict__.setdefault("_predicted", {})
+        if i not in made:
+            g = self.groups[i]
+            previous, step = self.predictor.previous[i], self.predictor.step[i]
+            made[i] = [
+                (C, e, C * (e_k + ufl.derivative(e_k, previous, step)))
+                for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True)
+            ]
+        return made[i]
 
     def _strain_tangent(self, i: int) -> ufl.Form:
         """The strain energy's block of the ``"mip"`` tangent of group ``i``."""

@@ -1,0 +1,174 @@
+"""Where a warm set-up goes: the phases of ``discretise`` + ``Solver`` on small problems.
+
+Run (warm JIT cache; about 10 s)::
+
+    .venv/bin/python benchmarks/bench_setup.py [--repeat 20]
+
+On small problems the warm set-up, not the solve, is most of the time to an answer (see
+``bench_work_precision.py``). This times each phase of it, exclusive of the phases it calls
+(a phase's own time), as the mean over ``--repeat`` set-ups in one process after two
+warm-ups, for the cases of the work-precision benchmark at the sizes where the peers are
+fastest: the planar elastica (P3 x 8, the "half-angle" problem) and the 3D 45-degree bend
+(P3 x 8), both with the ``"mip"`` tangent. Phases:
+
+* mesh: the parent mesh, groups, submeshes, joint sites (``create_beam_mesh``), chords;
+* reference fields: the interpolated reference geometry (``ReferenceFields.create``);
+* spaces and kinematics: spaces, unknowns and the UFL kinematics of each group;
+* checks, data, supports: the scene's checks, load and stiffness fields, joint data,
+  Dirichlet conditions;
+* forms (UFL): the energies, the residual, the Newton matrix and the "mip" residual as UFL
+  forms;
+* signatures (UFL): the forms' signatures, the JIT cache's keys;
+* cache look-up: finding and loading the compiled modules;
+* DOLFINx forms: ``dolfinx.fem.Form`` objects (and the half-angle chain rule's);
+* SNES: the ``NonlinearProblem`` (matrix, vectors, KSP) and the solver's own callbacks;
+* other: what is left (scales, tolerances, Python).
+
+A markdown table goes to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from common import load_average, machine, markdown_table  # noqa: E402
+
+PHASES = (
+    "mesh",
+    "reference fields",
+    "spaces and kinematics",
+    "checks, data, supports",
+    "forms (UFL)",
+    "signatures (UFL)",
+    "cache look-up",
+    "DOLFINx forms",
+    "SNES",
+    "other",
+)
+
+
+class PhaseTimer:
+    """Exclusive wall time per phase: a wrapped call's time minus that of wrapped calls in it."""
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = defaultdict(float)
+        self._stack: list[list[float]] = []  # per open call: [children's time]
+
+    def wrap(self, owner: Any, name: str, phase: str) -> None:
+        """Time ``owner.name`` (a function or method) as ``phase``."""
+        original = getattr(owner, name)
+        timer = self
+
+        @functools.wraps(original)
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            timer._stack.append([0.0])
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - t0
+                children = timer._stack.pop()[0]
+                timer.totals[phase] += elapsed - children
+                if timer._stack:
+                    timer._stack[-1][0] += elapsed
+
+        setattr(owner, name, timed)
+
+
+def instrument(timer: PhaseTimer) -> None:
+    """Wrap the set-up's functions (the innermost wrapped call claims the time)."""
+    import dolfinx.fem.petsc
+    import ufl.form
+
+    import fenicsbeam.geometry as geometry
+    import fenicsbeam.jit as jit
+    import fenicsbeam.nodal as nodal
+    import fenicsbeam.planar as planar
+    import fenicsbeam.problem as problem
+    import fenicsbeam.reduced as reduced
+    import fenicsbeam.solver as solver
+
+    for module in (problem, planar):  # (imported by name there)
+        timer.wrap(module, "create_beam_mesh", "mesh")
+        timer.wrap(module, "chord_fields", "mesh")
+    timer.wrap(geometry.ReferenceFields, "create", "reference fields")
+    for cls in (problem.BeamProblem, planar.PlanarProblem):
+        timer.wrap(cls, "__init__", "checks, data, supports")  # what its phases leave
+        timer.wrap(cls, "_define_group", "spaces and kinematics")
+        timer.wrap(cls, "_define_forms", "forms (UFL)")
+    for name in ("residual", "jacobian", "mip_residual"):
+        timer.wrap(problem.ChainProblem, name, "forms (UFL)")
+    timer.wrap(ufl.form.Form, "_compute_signature", "signatures (UFL)")
+    timer.wrap(jit, "compiled_forms", "cache look-up")
+    timer.wrap(jit, "forms", "DOLFINx forms")
+    timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")
+    timer.wrap(dolfinx.fem.petsc.NonlinearProblem, "__init__", "SNES")
+    timer.wrap(reduced.HalfAngleNewton, "__init__", "SNES")
+    timer.wrap(solver.Solver, "__init__", "other")
+
+
+def scenes() -> dict[str, Any]:
+    """The two cases, as the work-precision benchmark makes them."""
+    from bench_work_precision import scene
+
+    return {
+        "elastica, planar half-angle, P3 x 8": scene("elastica", 3, 8),
+        "45° bend, 3D, P3 x 8": scene("bend45", 3, 8),
+    }
+
+
+def measure(s: Any, timer: PhaseTimer, repeat: int) -> tuple[dict[str, float], float, int]:
+    """Mean exclusive time per phase (ms), mean total (ms), unknowns."""
+    from mpi4py import MPI
+
+    from fenicsbeam.solver import Solver, discretise
+
+    for _ in range(2):  # warm-ups: caches, first-use imports
+        Solver(discretise(s, MPI.COMM_SELF))
+    timer.totals.clear()
+    total = 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        problem = discretise(s, MPI.COMM_SELF)
+        Solver(problem)
+        total += time.perf_counter() - t0
+    unknowns = sum(
+        f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
+        for f in problem.unknowns
+    )
+    phases = {p: 1e3 * timer.totals[p] / repeat for p in PHASES}
+    return phases, 1e3 * total / repeat, unknowns
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=20, help="set-ups per case (20)")
+    args = parser.parse_args(argv)
+    import fenicsbeam  # noqa: F401  (dolfinx_solver before dolfinx)
+
+    timer = PhaseTimer()
+    instrument(timer)
+    results = {}
+    for title, s in scenes().items():
+        s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, steps=2))
+        results[title] = measure(s, timer, args.repeat)
+    headers = ["phase", *(f"{t} ({results[t][2]} unknowns), ms" for t in results)]
+    rows = [[p, *(f"{results[t][0][p]:.2f}" for t in results)] for p in PHASES]
+    rows.append(["**total** (wall)", *(f"**{results[t][1]:.1f}**" for t in results)])
+    command = " ".join([".venv/bin/python", "benchmarks/bench_setup.py", *sys.argv[1:]])
+    print(f"## Warm set-up by phase ({machine()})\n")
+    print(f"`{command}`: mean of {args.repeat} set-ups after 2 warm-ups; {load_average()}.\n")
+    print(markdown_table(headers, rows))
+
+
+if __name__ == "__main__":
+    main()
