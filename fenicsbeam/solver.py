@@ -27,6 +27,7 @@ import numpy.typing as npt
 from fenicsbeam import jit as jit_forms
 from fenicsbeam import nodal
 from fenicsbeam.arclength import ArcLength
+from fenicsbeam.assembly import Callbacks
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.reduced import HalfAngleNewton
@@ -183,6 +184,10 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
+        # the same assembly as DOLFINx's callbacks, without their per-call set-up (assembly.py)
+        layout: Any = self._nlp.b.getAttr("_blocks")
+        self._callbacks = Callbacks(self.F, self.J, unknowns, problem.bcs, layout)
+        self._callbacks.install(self.snes)
         if problem.reduced:  # Newton on the nodal angles (planar "half-angle")
             self._half_angle = HalfAngleNewton(
                 self.snes, problem.unknowns, problem.form_unknowns, F_D, bcs=problem.bcs,
