@@ -23,11 +23,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check fenicsbeam tests demos benchmarks meshes
 	$(VENV)/bin/mypy
 
-# Two processes: on a clean clone (empty JIT cache) one process running all 438 tests ended
-# with exit status 15 at the 432nd (deterministic, reason not found yet); split, both pass.
 unit: $(STAMP)
-	$(PY) -m pytest -q tests --ignore=tests/verification
-	$(PY) -m pytest -q tests/verification
+	$(PY) -m pytest -q tests
 
 mpi: $(STAMP)
 	$(MPIEXEC) -n 2 $(PY) -m mpi4py -m pytest -q -m mpi tests

@@ -12,6 +12,7 @@ at work. :func:`forms` hands the compiled forms to :func:`dolfinx.fem.form`.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import os
@@ -32,13 +33,42 @@ import dolfinx.fem
 import dolfinx.jit
 import ffcx
 import ffcx.codegeneration
+import ffcx.codegeneration.C.formatter
 import ffcx.codegeneration.jit as ffcx_jit
 import ffcx.compiler
 import ffcx.naming
 import numpy as np
 import ufl
+import ufl.corealg.dag_traverser
 
-__all__ = ["compile_parts", "compiled_forms", "forms", "leaves"]
+__all__ = ["compile_parts", "compiled_forms", "forms", "leaves", "no_dispatch_cache"]
+
+
+def no_dispatch_cache() -> None:
+    """Switch off the per-instance cache of ``functools.singledispatchmethod`` in UFL and FFCx.
+
+    CPython 3.13.0 and 3.13.1 keep, for each instance a ``singledispatchmethod`` is looked
+    up on, a bound function in a ``WeakKeyDictionary`` keyed by the instance; the function
+    refers to the instance, so neither is ever freed (CPython issue gh-127750, the cache
+    removed in 3.13.2). UFL's derivative and traversal algorithms (``DAGTraverser`` and its
+    subclasses) and FFCx's C formatter are such instances, and they keep what they worked on:
+    the forms' arguments and coefficients, hence the meshes, whose index maps hold MPI
+    communicators. A process compiling many form sets (a test suite on an empty cache) ran
+    out of MPICH's 2048 communicators. ``None`` as the cache is the code path those versions
+    take when caching fails, and the behaviour of every other version. Idempotent; run on
+    import and before each code generation (for subclasses imported since).
+    """
+    classes: list[type] = [ffcx.codegeneration.C.formatter.Formatter]
+    todo: list[type] = [ufl.corealg.dag_traverser.DAGTraverser]
+    while todo:
+        cls = todo.pop()
+        classes.append(cls)
+        todo.extend(cls.__subclasses__())
+    for cls in classes:
+        for attr in vars(cls).values():
+            cache = getattr(attr, "_method_cache", None)  # (None: not there, or switched off)
+            if isinstance(attr, functools.singledispatchmethod) and cache is not None:
+                attr._method_cache = None  # type: ignore[attr-defined]
 
 
 def leaves(nested: Any) -> list[ufl.Form]:
@@ -135,6 +165,7 @@ def _finish(build: _Build) -> tuple[list[Any], Any]:
 
 def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
     """Each part's compiled forms and module (on one process)."""
+    no_dispatch_cache()
     options = ffcx.get_options({"scalar_type": dolfinx.default_scalar_type})
     jit = dolfinx.jit.get_options(jit)
     root = Path(jit["cache_dir"])
@@ -226,6 +257,8 @@ def forms(
     finally:
         dolfinx.jit.ffcx_jit = original
 
+
+no_dispatch_cache()
 
 if sys.platform.startswith("win32"):  # pragma: no cover
     raise ImportError("fenicsbeam.jit: the parallel JIT drives a Unix C compiler")

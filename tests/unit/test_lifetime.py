@@ -21,3 +21,24 @@ def test_problem_and_solver_are_collected():
     del problem
     gc.collect()
     assert ref() is None
+
+
+def test_a_cold_compile_keeps_no_mesh_alive(tmp_path, monkeypatch):
+    """Compiling forms (FFCx, UFL's derivative algorithms) keeps nothing of the problem: on
+    CPython 3.13.0-3.13.1 the ``singledispatchmethod`` cache kept UFL's algorithms and so the
+    meshes and their MPI communicators (fenicsbeam.jit.no_dispatch_cache)."""
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))  # compiled here, in this test
+    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
+    scene = Scene(
+        beams=(Beam("b", 2, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
+        supports=(Support("b", "start", "clamp"),),
+        loads=(Load("b", "end", force=(0.0, 0.1, 0.05)),),
+        solver=SolverOptions(degree=1, steps=1),
+    )
+    problem, report = solve(scene)
+    assert report.converged
+    assert any(p.suffix == ".so" for p in tmp_path.rglob("*"))
+    mesh = weakref.ref(problem.beam_mesh.mesh)
+    del problem, report
+    gc.collect()
+    assert mesh() is None
