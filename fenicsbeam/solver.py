@@ -11,6 +11,7 @@ import itertools
 import math
 import os
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -184,6 +185,9 @@ class Solver:
             petsc_options=options,
         )
         self.snes = self._nlp.solver
+        # DOLFINx leaves the options in PETSc's database (petsc4py's ``del`` misses the pushed
+        # prefix), and MUMPS reads its own at the first factorisation: they go with the solver
+        weakref.finalize(self, _forget_options, self.prefix)
         # the same assembly as DOLFINx's callbacks, without their per-call set-up (assembly.py)
         layout: Any = self._nlp.b.getAttr("_blocks")
         self._callbacks = Callbacks(self.F, self.J, unknowns, problem.bcs, layout)
@@ -494,6 +498,13 @@ class Solver:
                 )
                 break
             increment /= 2
+
+
+def _forget_options(prefix: str) -> None:
+    """Remove every option of ``prefix`` from PETSc's global options database."""
+    options = PETSc.Options()
+    for name in [n for n in options.getAll() if n.startswith(prefix)]:
+        options.delValue(f"-{name}")
 
 
 def _lu_options(solver: str) -> dict[str, Any]:

@@ -42,3 +42,25 @@ def test_a_cold_compile_keeps_no_mesh_alive(tmp_path, monkeypatch):
     del problem, report
     gc.collect()
     assert mesh() is None
+
+
+def test_a_solver_leaves_no_options_behind():
+    """Each solver's options (its own prefix) leave PETSc's global database with it."""
+    from petsc4py import PETSc
+
+    from fenicsbeam.solver import Solver, discretise
+
+    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
+    scene = Scene(
+        beams=(Beam("b", 2, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
+        supports=(Support("b", "start", "clamp"),),
+        loads=(Load("b", "end", force=(0.0, 0.1, 0.05)),),
+        solver=SolverOptions(degree=1, steps=1),
+    )
+    solver = Solver(discretise(scene))
+    prefix = solver.prefix
+    assert any(name.startswith(prefix) for name in PETSc.Options().getAll())
+    assert solver.solve().converged
+    del solver
+    gc.collect()
+    assert not any(name.startswith(prefix) for name in PETSc.Options().getAll())
