@@ -5,9 +5,9 @@ They assemble what DOLFINx's ``assemble_residual`` and ``assemble_jacobian``
 differences that matter on the small and medium problems, where those callbacks' Python is
 most of a Newton iteration:
 
-* what does not change between calls is made once: the blocks' index sets, the Dirichlet
-  conditions by block, the list of diagonal blocks (made again when the list of conditions
-  changes, as the end stops do);
+* what does not change between calls is made once: the blocks' index sets and the list of
+  blocks with a diagonal, and the Dirichlet conditions by block (made again when the list
+  of conditions changes, as the end stops change it);
 * the residual is lifted, :math:`b \mathrel{-}= J\,(g - x)` on the constrained columns, only
   when the iterate violates a condition, :math:`x_i \ne g_i` for a constrained :math:`i`
   (checked every call): after the first Newton step of a solve it satisfies them all, and
@@ -152,7 +152,10 @@ class Callbacks:
         b.ghostUpdate(addv=_INSERT, mode=_FORWARD)
 
     def jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
-        """``A`` = the Newton matrix at ``x``, with unit rows and columns on the conditions."""
+        """``A`` = the Newton matrix at ``x``, with unit rows and columns on the conditions.
+
+        ``P`` is ``A``: the solver has no separate preconditioning matrix.
+        """
         self._assign(x)
         self._conditions()
         bcs = self._cpp_bcs
