@@ -20,7 +20,7 @@ On the report's two-beam chain (54 unknowns, 9 blocks) a residual takes 0.11 ms 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from petsc4py import PETSc
@@ -49,6 +49,10 @@ class Callbacks:
         bcs: the Dirichlet conditions: a list that may change in place between calls.
         blocks: the block layout of the vectors (their ``"_blocks"`` attribute), ``None``
             for one form.
+        after_assign: called once ``u`` holds the iterate, before any assembly (the planar
+            half-angle problem sets its forms' unknowns from it).
+        before_matrix: called after ``after_assign`` before each Newton matrix (the
+            ``"mip"`` tangent moves its last iterate on).
     """
 
     def __init__(
@@ -58,10 +62,14 @@ class Callbacks:
         u: Any,
         bcs: list[dolfinx.fem.DirichletBC],
         blocks: Any = None,
+        *,
+        after_assign: Callable[[], None] | None = None,
+        before_matrix: Callable[[], None] | None = None,
     ):
         """Make the block layout (not collective)."""
         self._blocked = isinstance(F, Sequence)
         self.F, self.J, self.u, self.bcs, self._blocks = F, J, u, bcs, blocks
+        self._after_assign, self._before_matrix = after_assign, before_matrix
         self._key: tuple[int, ...] | None = None
         self._scratch: PETSc.Vec | None = None
         if self._blocked:
@@ -125,6 +133,8 @@ class Callbacks:
     def _assign(self, x: PETSc.Vec) -> None:
         x.ghostUpdate(addv=_INSERT, mode=_FORWARD)
         dolfinx.fem.petsc.assign(x, self.u)  # type: ignore[arg-type]
+        if self._after_assign is not None:
+            self._after_assign()
 
     # -- the callbacks -----------------------------------------------------------------------
     def residual(self, snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:
@@ -157,6 +167,8 @@ class Callbacks:
         ``P`` is ``A``: the solver has no separate preconditioning matrix.
         """
         self._assign(x)
+        if self._before_matrix is not None:
+            self._before_matrix()
         self._conditions()
         bcs = self._cpp_bcs
         A.zeroEntries()

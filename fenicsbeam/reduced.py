@@ -25,7 +25,6 @@ assembled in y). :class:`HalfAnglePredictor` is the ``"mip"`` tangent's predicto
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable
 from typing import Any
 
 from petsc4py import PETSc
@@ -92,19 +91,18 @@ class HalfAnglePredictor(StressPredictor):
 class HalfAngleNewton:
     r"""The callbacks of a SNES on x whose forms are the element-level chain rule.
 
-    :mod:`fenicsbeam.nodal` gives :math:`R_x` and :math:`T^T J_y T`; this adds, before
-    each residual, :math:`y = \phi(x)` (``sync``) and, before each Newton matrix, the last
-    iterate's move (``before_jacobian``: the ``"mip"`` predictor), and after it the diagonal
+    :mod:`fenicsbeam.nodal` gives :math:`R_x` and :math:`T^T J_y T`; the SNES callbacks
+    (:class:`fenicsbeam.assembly.Callbacks`) set :math:`y = \phi(x)` (``sync``) after each
+    assignment of x and move the ``"mip"`` predictor before each Newton matrix; this adds
+    after each Newton matrix the diagonal
     :math:`D_{\theta_i\theta_i} = -\tfrac14 (c_i, s_i)\cdot(R_c, R_s)_i` from the vector
     ``F_D`` in y (the residual, or with ``"mip"`` the residual of the predicted stresses).
 
     Args:
-        snes: the SNES of a ``NonlinearProblem`` on ``x``.
+        snes: the SNES of a ``NonlinearProblem`` on ``x``, its callbacks installed.
         x, y: Newton's and the forms' functions, per block.
         F_D: compiled forms in y giving D (one per block, or one form).
         bcs: the Dirichlet conditions on x (a list that may change in place).
-        sync: sets every y from x (after x changed).
-        before_jacobian: called at the state of each Newton matrix, after ``sync``.
         kind: ``"mpi"`` for blocks, ``None`` for one block.
     """
 
@@ -116,13 +114,10 @@ class HalfAngleNewton:
         F_D: Any,
         *,
         bcs: list[dolfinx.fem.DirichletBC],
-        sync: Callable[[], None],
-        before_jacobian: Callable[[], None],
         kind: str | None,
     ):
-        """Wrap the SNES's callbacks (collective)."""
+        """Wrap the SNES's Newton-matrix callback (collective)."""
         self._x, self._y, self._F_D, self._bcs, self._kind = x, y, F_D, bcs, kind
-        self._sync, self._before = sync, before_jacobian
         spaces = [f.function_space for f in y]
         self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
         self._mapped = [a is not b for a, b in zip(x, y, strict=True)]
@@ -138,33 +133,16 @@ class HalfAngleNewton:
         self._offsets_y = np.cumsum([0, *owned_y])
         self._bc_key: tuple[int, ...] | None = None
         me = weakref.ref(self)
-        functions: Any = snes.getFunction()
         matrices: Any = snes.getJacobian()
-        b, (residual, r_args, r_kwargs) = functions
         A, P, (jacobian, j_args, j_kwargs) = matrices
-        unknowns = x if kind else x[0]
-        insert: Any = PETSc.InsertMode.INSERT
-        forward: Any = PETSc.ScatterMode.FORWARD
 
-        def set_state(state: PETSc.Vec) -> None:
-            state.ghostUpdate(addv=insert, mode=forward)
-            dolfinx.fem.petsc.assign(state, unknowns)  # type: ignore[arg-type]
-            sync()
-
-        # closures on a weak reference: the SNES must not keep this (and the problem) alive
-        def function(snes: PETSc.SNES, state: PETSc.Vec, out: PETSc.Vec) -> None:
-            set_state(state)
-            residual(snes, state, out, *r_args, **r_kwargs)
-
+        # a closure on a weak reference: the SNES must not keep this alive
         def matrix(snes: PETSc.SNES, state: PETSc.Vec, J: PETSc.Mat, Pm: PETSc.Mat) -> None:
-            set_state(state)
-            before_jacobian()
             jacobian(snes, state, J, Pm, *j_args, **j_kwargs)
             newton = me()
             assert newton is not None
             newton._add_diagonal(J)
 
-        snes.setFunction(function, b)
         snes.setJacobian(matrix, A, P)
 
     def _constrained(self) -> npt.NDArray[np.bool_]:

@@ -189,17 +189,20 @@ class Solver:
         # prefix), and MUMPS reads its own at the first factorisation: they go with the solver
         weakref.finalize(self, _forget_options, self.prefix)
         # the same assembly as DOLFINx's callbacks, without their per-call set-up (assembly.py)
+        # (with "mip" the predictor moves on before each matrix; the half-angle forms' y
+        # follows x at every assignment)
         layout: Any = self._nlp.b.getAttr("_blocks")
-        self._callbacks = Callbacks(self.F, self.J, unknowns, problem.bcs, layout)
+        self._callbacks = Callbacks(
+            self.F, self.J, unknowns, problem.bcs, layout,
+            after_assign=problem.sync if problem.reduced else None,
+            before_matrix=problem.predictor.advance if problem.uses_mip else None,
+        )  # fmt: skip
         self._callbacks.install(self.snes)
-        if problem.reduced:  # Newton on the nodal angles (planar "half-angle")
+        if problem.reduced:  # Newton on the nodal angles (planar "half-angle"): adds D
             self._half_angle = HalfAngleNewton(
                 self.snes, problem.unknowns, problem.form_unknowns, F_D, bcs=problem.bcs,
-                sync=problem.sync, before_jacobian=problem.predictor.advance,
                 kind=None if kind == "baij" else kind,
             )  # fmt: skip
-        elif problem.uses_mip:
-            self._predict_stresses()
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
         # A closure, not a bound method: the SNES must not keep the solver alive.
@@ -227,23 +230,6 @@ class Solver:
             return wrapped.forms.get(id(f), f) if f is not None else None
 
         return on_x(F), on_x(J), wrapped
-
-    def _predict_stresses(self) -> None:
-        """Move the ``"mip"`` tangent's last iterate on before each Newton matrix."""
-        callback: Any = self.snes.getJacobian()
-        A, P, (assemble, args, kwargs) = callback
-        predictor, unknowns = self.problem.predictor, self._nlp.u
-        insert: Any = PETSc.InsertMode.INSERT
-        forward: Any = PETSc.ScatterMode.FORWARD
-
-        # A closure, not a bound method: the SNES must not keep the solver alive.
-        def jacobian(snes: PETSc.SNES, x: PETSc.Vec, J: PETSc.Mat, P: PETSc.Mat) -> None:
-            x.ghostUpdate(addv=insert, mode=forward)
-            dolfinx.fem.petsc.assign(x, unknowns)  # type: ignore[arg-type]
-            predictor.advance()
-            assemble(snes, x, J, P, *args, **kwargs)
-
-        self.snes.setJacobian(jacobian, A, P)
 
     def convergence_test(
         self, max_iterations: int | None = None

@@ -66,20 +66,24 @@ def _dolfinx_matrix(solver: Solver, x: PETSc.Vec) -> PETSc.Mat:
     return A
 
 
-def _ours(solver: Solver, x: PETSc.Vec) -> tuple[PETSc.Vec, PETSc.Mat]:
-    """The installed callbacks (for the half-angle problem: the chain-rule forms' part)."""
+def _compare(solver: Solver, x: PETSc.Vec) -> PETSc.Vec:
+    """The installed callbacks' residual and matrix at ``x`` against DOLFINx's; our residual.
+
+    (For the half-angle problem: the chain-rule forms' part, without D.) The residuals come
+    first: with the "mip" tangent the Newton matrix moves the predictor on, and the
+    residual's lifting assembles the matrix's forms, which read it.
+    """
     callbacks = solver._callbacks
     b = solver._nlp.b.duplicate()
-    A = _matrix(solver)
     callbacks.residual(solver.snes, x, b)
+    b_ref = _dolfinx_residual(solver, x)
+    assert np.array_equal(b.array_r, b_ref.array_r)
+    A = _matrix(solver)
     callbacks.jacobian(solver.snes, x, A, A)
-    return b, A
-
-
-def _same(b0: PETSc.Vec, b1: PETSc.Vec, A0: PETSc.Mat, A1: PETSc.Mat) -> None:
-    assert np.array_equal(b0.array_r, b1.array_r)
-    for part0, part1 in zip(A0.getValuesCSR(), A1.getValuesCSR(), strict=True):
-        assert np.array_equal(part0, part1)
+    A_ref = _dolfinx_matrix(solver, x)
+    for part, part_ref in zip(A.getValuesCSR(), A_ref.getValuesCSR(), strict=True):
+        assert np.array_equal(part, part_ref)
+    return b
 
 
 @pytest.mark.mpi
@@ -93,11 +97,9 @@ def test_callbacks_are_dolfinx_s(name, kind):
     solver = Solver(problem)
     problem.set_load_factor(0.7)
     x = _perturbed(solver)
-    ours = _ours(solver, x)
-    assert solver._callbacks._violated(x, ours[0])  # the perturbation moved constrained dofs
-    reference = _dolfinx_residual(solver, x), _dolfinx_matrix(solver, x)
-    _same(ours[0], reference[0], ours[1], reference[1])
-    assert ours[0].norm() > 0
+    b = _compare(solver, x)
+    assert solver._callbacks._violated(x, b)  # the perturbation moved constrained dofs
+    assert b.norm() > 0
     # on the conditions: then the lifting is zero and is skipped
     blocks = solver._nlp.b.getAttr("_blocks")
     bcs = (
@@ -111,10 +113,8 @@ def test_callbacks_are_dolfinx_s(name, kind):
         x.setAttr("_blocks", blocks)
     dolfinx.fem.petsc.set_bc(x, bcs)
     x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-    ours = _ours(solver, x)
-    assert not solver._callbacks._violated(x, ours[0])
-    reference = _dolfinx_residual(solver, x), _dolfinx_matrix(solver, x)
-    _same(ours[0], reference[0], ours[1], reference[1])
+    b = _compare(solver, x)
+    assert not solver._callbacks._violated(x, b)
 
 
 @pytest.mark.mpi
@@ -125,13 +125,9 @@ def test_callbacks_follow_a_changed_list_of_conditions():
     solver = Solver(problem)
     problem.set_load_factor(1.0)
     x = _perturbed(solver)
-    _ours(solver, x)  # the callbacks' layout made for the first list
+    _compare(solver, x)  # the callbacks' layout made for the first list
     problem.set_stop(0, 0.1)
-    reference = _dolfinx_residual(solver, x), _dolfinx_matrix(solver, x)
-    ours = _ours(solver, x)
-    _same(ours[0], reference[0], ours[1], reference[1])
+    _compare(solver, x)
     problem.set_stop(0, None)
-    reference = _dolfinx_residual(solver, x), _dolfinx_matrix(solver, x)
-    ours = _ours(solver, x)
-    _same(ours[0], reference[0], ours[1], reference[1])
+    _compare(solver, x)
     assert MPI.COMM_WORLD.allreduce(len(problem.bcs)) > 0
