@@ -521,11 +521,13 @@ def _convergence_test(
     steps) and no dependence on how good the predictor was. The residual has a round-off
     ``floor`` that grows with the stiffness and the number of unknowns: a residual within
     1000 floors of zero is as small as double precision allows. It is converged there
-    when Newton stops reducing it (with a step below 1e-6 of x), or at once when the step
+    when a Newton step (below 1e-6 of x) no longer halves it, or at once when the step
     that got it there was below 1e-8 of x and 100 times smaller than the one before
     (quadratic convergence: the error left is far below the step). Stiff
     beams (EA/EI of 1e6 and more) reach the floor long before ``atol``: this saves two
-    iteration per load step.
+    iterations per load step. (One step that fails to halve a residual at the floor is
+    enough: the next is round-off again. Waiting for two cost the 1000-beam chain one
+    iteration per load step, 14 against 12.)
     """
     reason: Any = PETSc.SNES.ConvergedReason
     history: list[float] = []
@@ -546,7 +548,7 @@ def _convergence_test(
         if it > 0 and step <= stol * xnorm and fnorm <= 1e3 * max(atol, floor):
             return reason.CONVERGED_SNORM_RELATIVE
         at_floor = fnorm <= 1e3 * floor and step <= 1e-6 * xnorm
-        stagnant = it > 1 and fnorm > 0.5 * history[-2] and history[-2] > 0.5 * history[-3]
+        stagnant = it > 0 and fnorm > 0.5 * history[-2]
         quadratic = it > 1 and step <= 1e-8 * xnorm and step <= 1e-2 * steps[-2]
         if at_floor and (stagnant or quadratic):
             return reason.CONVERGED_SNORM_RELATIVE

@@ -1,0 +1,45 @@
+"""The solver's Newton stopping test (fenicsbeam.solver._convergence_test) on given histories."""
+
+from petsc4py import PETSc
+
+from fenicsbeam.solver import _convergence_test
+
+REASON = PETSc.SNES.ConvergedReason
+
+
+def _run(history, *, atol=1e-30, floor=1e-10, stol=1e-14, max_iterations=25):
+    """Feed (step, |F|) pairs (|x| = 1) to a fresh test; the iteration and reason it stops at."""
+    test = _convergence_test(atol, floor, stol, max_iterations)
+    for it, (step, fnorm) in enumerate(history):
+        reason = test(None, it, (1.0, step, fnorm))
+        if reason != REASON.CONVERGED_ITERATING:
+            return it, reason
+    return None, REASON.CONVERGED_ITERATING
+
+
+def test_stops_at_the_first_step_that_no_longer_halves_a_residual_at_the_floor():
+    # 1e-7 is 1000 floors; the steps are below 1e-6 of |x| from iteration 3 on
+    history = [(0.0, 1.0), (1e-1, 1e-3), (1e-3, 5e-8), (1e-7, 2e-8), (5e-8, 1.5e-8), (5e-8, 1.4e-8)]
+    assert _run(history) == (4, REASON.CONVERGED_SNORM_RELATIVE)
+
+
+def test_goes_on_while_newton_still_halves_it():
+    history = [(0.0, 1.0), (1e-1, 1e-3), (1e-7, 8e-8), (1e-7, 3e-8), (1e-8, 1e-8), (1e-8, 9e-9)]
+    assert _run(history) == (5, REASON.CONVERGED_SNORM_RELATIVE)
+
+
+def test_never_stops_above_the_floor_or_with_large_steps():
+    above = [(0.0, 1.0)] + [(1e-8, 1e-3)] * 30  # stagnant, far above 1000 floors
+    assert _run(above, max_iterations=25) == (25, REASON.DIVERGED_MAX_IT)
+    large = [(0.0, 1.0)] + [(1e-3, 1e-9)] * 30  # at the floor but steps of 1e-3 |x|
+    assert _run(large, max_iterations=25) == (25, REASON.DIVERGED_MAX_IT)
+
+
+def test_a_quadratic_step_to_the_floor_stops_at_once():
+    history = [(0.0, 1.0), (1e-2, 1e-4), (1e-5, 1e-8), (1e-10, 5e-9)]
+    assert _run(history) == (3, REASON.CONVERGED_SNORM_RELATIVE)
+
+
+def test_absolute_tolerance_and_non_finite_residuals():
+    assert _run([(0.0, 1.0), (1e-2, 1e-31)]) == (1, REASON.CONVERGED_FNORM_ABS)
+    assert _run([(0.0, 1.0), (1e-2, float("nan"))]) == (1, REASON.DIVERGED_FUNCTION_NANORINF)
