@@ -55,8 +55,9 @@ def no_dispatch_cache() -> None:
     the forms' arguments and coefficients, hence the meshes, whose index maps hold MPI
     communicators. A process compiling many form sets (a test suite on an empty cache) ran
     out of MPICH's 2048 communicators. ``None`` as the cache is the code path those versions
-    take when caching fails, and the behaviour of every other version. Idempotent; run on
-    import and before each code generation (for subclasses imported since).
+    take when caching fails, and the behaviour of every other version. Idempotent and
+    cheap (a dozen classes); run on import and at each compile or cache look-up (for
+    subclasses imported since).
     """
     classes: list[type] = [ffcx.codegeneration.C.formatter.Formatter]
     todo: list[type] = [ufl.corealg.dag_traverser.DAGTraverser]

@@ -117,7 +117,7 @@ class HalfAngleNewton:
         kind: str | None,
     ):
         """Wrap the SNES's Newton-matrix callback (collective)."""
-        self._x, self._y, self._F_D, self._bcs, self._kind = x, y, F_D, bcs, kind
+        self._x, self._F_D, self._bcs = x, F_D, bcs
         spaces = [f.function_space for f in y]
         self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
         self._mapped = [a is not b for a, b in zip(x, y, strict=True)]
