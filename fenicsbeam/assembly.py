@@ -23,13 +23,16 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
 import dolfinx.fem.petsc
+import numpy as np
+import numpy.typing as npt
 from dolfinx import cpp as _cpp
 
-__all__ = ["Callbacks"]
+__all__ = ["Callbacks", "create_matrix"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
 _ADD: Any = PETSc.InsertMode.ADD
@@ -199,3 +202,210 @@ class Callbacks:
         """Destroy the PETSc vector made here."""
         if getattr(self, "_scratch", None) is not None:
             self._scratch.destroy()  # type: ignore[union-attr]
+
+
+# -- the block matrix's nonzero pattern --------------------------------------------------------
+def _topology(mesh: Any) -> Any:
+    """The C++ topology of a mesh (Python or C++)."""
+    topology = mesh.topology
+    return getattr(topology, "_cpp_object", topology)
+
+
+class _Unsupported(Exception):
+    """An integral whose entities this module cannot map to a space's cells."""
+
+
+def _argument_cells(
+    V: dolfinx.fem.FunctionSpace,
+    mesh: Any,
+    cells: npt.NDArray[np.int32],
+    facets: npt.NDArray[np.int32] | None,
+    entity_maps: Sequence[dolfinx.mesh.EntityMap],
+) -> npt.NDArray[np.int32]:
+    """The cells of ``V``'s mesh at integration entities of ``mesh`` (-1: not there).
+
+    An entity is a cell of ``mesh``, with its local facet ``facets`` for a facet integral; a
+    space on a codim-1 submesh (the joints' points) sees the facet itself.
+    """
+    parent, own = _topology(mesh), _topology(V.mesh)
+    if own is parent:
+        return cells
+    for emap in entity_maps:
+        if emap.sub_topology._cpp_object is not own or emap.topology._cpp_object is not parent:
+            continue
+        if emap.dim == parent.dim:
+            return emap.sub_topology_to_topology(cells, inverse=True)
+        if emap.dim == parent.dim - 1 and facets is not None:
+            c2f = parent.connectivity(parent.dim, parent.dim - 1)
+            entities = c2f.array[c2f.offsets[cells] + facets]
+            return emap.sub_topology_to_topology(entities.astype(np.int32), inverse=True)
+    raise _Unsupported(f"no entity map from the integration mesh to the mesh of {V}")
+
+
+def _unrolled_dofs(V: dolfinx.fem.FunctionSpace, offset: int) -> npt.NDArray[np.int32]:
+    """The cells' dofs of ``V``, one per component, from ``offset`` on."""
+    bs = V.dofmap.index_map_bs
+    dofmap: Any = V.dofmap.map()  # type: ignore[attr-defined]
+    dofs = bs * dofmap[:, :, None] + np.arange(bs, dtype=np.int32)
+    return (offset + dofs.reshape(dofmap.shape[0], bs * dofmap.shape[1])).astype(np.int32)
+
+
+def _touched(
+    rows: npt.NDArray[np.int32],
+    cols: npt.NDArray[np.int32],
+    at0: npt.NDArray[np.int32],
+    at1: npt.NDArray[np.int32],
+) -> list[tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]]:
+    """The dense blocks an integral touches, grouped by the sides present at its entities.
+
+    Args:
+        rows: the cells' unrolled dofs of the test space.
+        cols: the same of the trial space.
+        at0: each entity's cell of the test space's mesh on each side (-1: not there).
+        at1: the same for the trial space.
+
+    Returns:
+        Pairs of arrays (entities, row dofs) and (entities, column dofs).
+    """
+    weights = 1 << np.arange(at0.shape[1])
+    present0, present1 = at0 >= 0, at1 >= 0
+    code = (present0 @ weights) * (1 << at0.shape[1]) + present1 @ weights
+    out = []
+    for value in np.unique(code):
+        which = np.flatnonzero(code == value)
+        m0, m1 = present0[which[0]], present1[which[0]]
+        if m0.any() and m1.any():
+            r = rows[at0[which][:, m0]].reshape(len(which), -1)
+            c = cols[at1[which][:, m1]].reshape(len(which), -1)
+            out.append((r, c))
+    return out
+
+
+_SIDES = {
+    dolfinx.fem.IntegralType.cell: 1,
+    dolfinx.fem.IntegralType.exterior_facet: 1,
+    dolfinx.fem.IntegralType.interior_facet: 2,
+}
+
+
+def _offsets(spaces: list[dolfinx.fem.FunctionSpace]) -> npt.NDArray[np.int64]:
+    """The blocks' offsets in a block matrix's local layout (owned, ghosts, next block)."""
+    sizes = [
+        V.dofmap.index_map_bs * (V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts)
+        for V in spaces
+    ]
+    return np.cumsum([0, *sizes], dtype=np.int64)
+
+
+def _stacked_map(
+    comm: MPI.Comm, spaces: list[dolfinx.fem.FunctionSpace], lgmap: PETSc.LGMap
+) -> tuple[Any, npt.NDArray[np.int32]]:
+    """The index map of the blocks' stacked unknowns (owned of all, then ghosts of all).
+
+    Returns the map (collective) and the permutation from the matrix's local layout (see
+    :func:`_offsets`) to the map's local indices.
+    """
+    offsets = _offsets(spaces)
+    owned, ghosts, owners = [], [], []
+    for V, start in zip(spaces, offsets, strict=False):
+        imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
+        n, m = bs * imap.size_local, bs * imap.num_ghosts
+        owned.append(start + np.arange(n))
+        ghosts.append(start + n + np.arange(m))
+        owners.append(np.repeat(imap.owners, bs))
+    own, ghost = np.concatenate(owned), np.concatenate(ghosts)
+    perm = np.empty(offsets[-1], dtype=np.int32)
+    perm[own] = np.arange(len(own), dtype=np.int32)
+    perm[ghost] = len(own) + np.arange(len(ghost), dtype=np.int32)
+    global_ghosts = lgmap.getIndices()[ghost].astype(np.int64)
+    owner = np.concatenate(owners).astype(np.int32)
+    return _cpp.common.IndexMap(comm, len(own), global_ghosts, owner, 0), perm
+
+
+def create_matrix(
+    J: list[list[dolfinx.fem.Form | None]],
+    lgmaps: tuple[PETSc.LGMap, PETSc.LGMap],
+    maps: Sequence[dolfinx.mesh.EntityMap],
+) -> PETSc.Mat | None:
+    r"""The matrix of the blocks ``J`` (``kind="mpi"``) with the nonzeros their integrals touch.
+
+    DOLFINx 0.11 builds the pattern of an interior-facet integral from both cells of every
+    facet, also for a space that lives on one side only (a group's beams at a joint): the
+    missing side's dofs are read as those of its block's first node, and the assembler
+    writes zeros there. The joints of a chain then give each block's first 8 rows a dense
+    row (38 000 entries on the 1000-beam chain) and every joint row 8 columns more, and the
+    factorisation fills them in: 4.1 million stored entries, 2.5 million of them zeros,
+    where the integrals touch 2.9 million. Here each integral's pattern is made from the
+    cells that exist on each side (through the entity maps), with every diagonal entry of
+    the square blocks (for the Dirichlet rows); the zeros written outside it are ignored
+    (``MAT_IGNORE_ZERO_ENTRIES``) and a nonzero there is an error
+    (``MAT_NEW_NONZERO_ALLOCATION_ERR``), so a form this pattern misses fails loudly.
+
+    Args:
+        J: the compiled blocks (``None``: a zero block).
+        lgmaps: the row and column local-to-global maps of DOLFINx's matrix of ``J``.
+        maps: the entity maps from the forms' integration mesh to the spaces' meshes.
+
+    Returns:
+        The matrix, or ``None`` (before any collective call) for a form with integrals this
+        cannot map: other than cell and facet ones, or on a mesh without an entity map.
+    """
+    spaces: Any = dolfinx.fem.petsc._extract_function_spaces
+    rows, cols = spaces(J, 0), spaces(J, 1)
+    forms = [(i, j, a) for i, row in enumerate(J) for j, a in enumerate(row) if a is not None]
+    if any(t not in _SIDES for _, _, a in forms for t in a._cpp_object.integral_types):
+        return None
+    off0, off1 = _offsets(rows), _offsets(cols)
+    # the touched blocks: (entities, rows) and (entities, columns), the matrix's local layout
+    blocks: list[tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]] = []
+    for i, j, a in forms:
+        form = a._cpp_object
+        dofs = _unrolled_dofs(rows[i], int(off0[i])), _unrolled_dofs(cols[j], int(off1[j]))
+        for kind in form.integral_types:
+            for k in range(form.num_integrals(kind, 0)):
+                data = form.domains(kind, k)
+                if kind == dolfinx.fem.IntegralType.cell:
+                    sides = [(data, None)]
+                else:
+                    data = data.reshape(-1, 2 * _SIDES[kind])
+                    sides = [(data[:, 2 * s], data[:, 2 * s + 1]) for s in range(_SIDES[kind])]
+                try:
+                    at = [
+                        np.stack([_argument_cells(V, form.mesh, c, f, maps) for c, f in sides], 1)
+                        for V in (rows[i], cols[j])
+                    ]
+                except _Unsupported:
+                    return None
+                blocks += _touched(*dofs, *at)
+    # the diagonal of the square blocks (Dirichlet rows); the same layout for rows and columns
+    square = [i for i, V in enumerate(rows) if i < len(cols) and cols[i] is V]
+    assert all(off0[i] == off1[i] for i in square)
+    diagonal = np.concatenate(
+        [np.empty(0, dtype=np.int64)]
+        + [off0[i] + np.arange(rows[i].dofmap.index_map_bs * rows[i].dofmap.index_map.size_local)
+           for i in square]
+    ).astype(np.int32)  # fmt: skip
+    comm = forms[0][2].mesh.comm
+    map0, perm0 = _stacked_map(comm, rows, lgmaps[0])
+    map1, perm1 = _stacked_map(comm, cols, lgmaps[1])
+    pattern = _cpp.la.SparsityPattern(comm, [map0, map1], [1, 1])
+    for r, c in blocks:
+        for re, ce in zip(perm0[r], perm1[c], strict=True):
+            pattern.insert(re, ce)
+    pattern.insert_diagonal(perm0[diagonal])
+    pattern.finalize()
+    A: Any = _cpp.la.petsc.create_matrix(comm, pattern, None)
+    A.setLGMap(*lgmaps)
+    # PETSc squeezes the entries never set out at the first assembly: set them all to zero
+    ncols = int(off1[-1])
+    keys = [(r[:, :, None].astype(np.int64) * ncols + c[:, None, :]).ravel() for r, c in blocks]
+    keys += [diagonal.astype(np.int64) * (ncols + 1)]
+    entries = np.sort(np.concatenate(keys))  # (np.unique's hashing is 10 times slower)
+    entries = entries[np.concatenate([[True], entries[1:] != entries[:-1]])]
+    indptr = np.searchsorted(entries // ncols, np.arange(int(off0[-1]) + 1)).astype(np.int32)
+    indices = (entries % ncols).astype(np.int32)
+    A.setValuesLocalCSR(indptr, indices, np.zeros(len(indices)), addv=_ADD)
+    A.assemble()
+    A.setOption(PETSc.Mat.Option.IGNORE_ZERO_ENTRIES, True)
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+    return A

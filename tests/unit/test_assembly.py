@@ -131,3 +131,78 @@ def test_callbacks_follow_a_changed_list_of_conditions():
     problem.set_stop(0, None)
     _compare(solver, x)
     assert MPI.COMM_WORLD.allreduce(len(problem.bcs)) > 0
+
+
+def _entries(A: PETSc.Mat) -> dict[tuple[int, int], float]:
+    """The nonzero entries of this rank's rows, by global (row, column)."""
+    indptr, cols, values = A.getValuesCSR()
+    lo, _ = A.getOwnershipRange()
+    rows = lo + np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    keep = values != 0
+    return dict(zip(zip(rows[keep], cols[keep], strict=True), values[keep], strict=True))
+
+
+def _row_lengths(A: PETSc.Mat) -> np.ndarray:
+    indptr, _, _ = A.getValuesCSR()
+    return np.diff(indptr)
+
+
+def _chain(n: int):
+    """N beams of 4 elements along x, revolute joints with springs, a tip force."""
+    from fenicsbeam.scene import Beam, Joint, Load, Scene, Section, Support
+
+    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=10.0, EI1=10.0, EI2=10.0)
+    beams = tuple(Beam(f"b{i}", 4, (i, 0, 0), section, end=(i + 1, 0, 0)) for i in range(n))
+    joints = tuple(
+        Joint(f"j{i}", "revolute", f"b{i}", f"b{i + 1}", axis=(0, 0, 1.0), stiffness=5.0)
+        for i in range(n - 1)
+    )
+    load = Load(f"b{n - 1}", "end", force=(0, 0.05, 0.01))
+    return Scene(beams, (Support("b0", "start", "clamp"),), (load,), joints)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    "problem",
+    [
+        pytest.param(lambda: BeamProblem(SCENES["report_chain"]()), id="report-chain-3d"),
+        pytest.param(
+            lambda: PlanarProblem(SCENES["report_chain"](), rotation="half-angle"),
+            id="report-chain-half-angle",
+        ),
+        pytest.param(lambda: BeamProblem(_chain(12)), id="12-beam-chain"),
+    ],
+)
+def test_the_matrix_holds_the_entries_the_forms_touch(problem):
+    """The Newton matrix made from the integrals (assembly.create_matrix) has every nonzero of
+    the same assembly into DOLFINx's matrix, with the same value to the last bit, and stores
+    fewer entries: none of the dense rows that DOLFINx 0.11's pattern of the joints' facet
+    integrals gives each group's first node. A nonzero written outside it is an error."""
+    problem = problem()
+    solver = Solver(problem)
+    problem.set_load_factor(0.7)
+    x = _perturbed(solver)
+    A = solver._nlp.A
+    solver._callbacks.jacobian(solver.snes, x, A, A)
+    A_ref = _dolfinx_matrix(solver, x)
+    ours, theirs = _entries(A), _entries(A_ref)
+    assert len(theirs) > 0
+    assert ours == theirs
+    stored = MPI.COMM_WORLD.allreduce(A.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_used"])
+    stored_ref = MPI.COMM_WORLD.allreduce(A_ref.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_used"])
+    assert stored < stored_ref
+    # a row couples a node with the nodes of its cells (2p + 1 at most), at a joint also with
+    # the other beam's cell (p + 1) and the joint's multipliers
+    p = problem.scene.solver.degree
+    spaces = [u.function_space.dofmap for u in problem.unknowns]
+    G = len(problem.groups)
+    node = max(d.index_map_bs for d in spaces[:G])
+    bound = (3 * p + 2) * node + sum(d.index_map_bs for d in spaces[G:])
+    assert _row_lengths(A).max(initial=0) <= bound
+    # outside the pattern: a nonzero is an error, a zero is ignored
+    lo, hi = A.getOwnershipRange()
+    far = (lo + A.getSize()[1] // 2) % A.getSize()[1]
+    if hi > lo and (lo, far) not in ours:
+        A.setValue(lo, far, 0.0, addv=PETSc.InsertMode.ADD)
+        with pytest.raises(PETSc.Error):
+            A.setValue(lo, far, 1.0, addv=PETSc.InsertMode.ADD)
