@@ -7,9 +7,10 @@ Run (about 3 min on a 2-core machine; ``--quick``: 10 and 100 beams, best of 1):
 Each (N, ranks) runs in its own process, serially or under ``.venv/bin/mpiexec -n 2``, best of
 ``--repeat`` set-ups and solves: set-up (mesh, spaces, forms from the warm JIT cache, SNES),
 solve, Newton iterations, time per iteration and inside it (PETSc events, slowest rank)
-residual and Jacobian assembly, LU factorisation and triangular solves, and the peak memory
-of each rank. The growth exponents are the log-log slopes against N. Tables (markdown) go
-to stdout, the plot to ``output/benchmarks/chain.png``.
+residual and Jacobian assembly, LU factorisation and triangular solves, the Newton matrix's
+stored entries and MUMPS' factorisation flops (RINFOG(1)), and the peak memory of each rank.
+The growth exponents are the log-log slopes against N. Tables (markdown) go to stdout, the
+plot to ``output/benchmarks/chain.png``.
 
 Launched under ``mpiexec`` itself (``mpiexec -n 2 .venv/bin/python benchmarks/bench_chain.py
 10 100``), it runs the sizes in that one process and prints the same table for that rank
@@ -92,6 +93,12 @@ def run(n: int, repeat: int) -> dict[str, Any]:
         events = event_delta(before, event_snapshot())
         if not report.converged:
             raise RuntimeError(f"{n} beams: {report.message}")
+        stored = solver._nlp.A.getInfo()["nz_used"]  # (collective: summed over the ranks)
+        mflop = float("nan")
+        if solver.linear_solver == "mumps":
+            factor: Any = solver.snes.getKSP().getPC().getFactorMatrix()
+            mflop = factor.getMumpsRinfog(1) / 1e6
+            del factor  # (or it outlives the solver, and the next run's peak counts it)
         unknowns = sum(
             f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
             for f in problem.unknowns
@@ -109,6 +116,8 @@ def run(n: int, repeat: int) -> dict[str, Any]:
                 "steps": len(report.steps),
                 "linear_solver": solver.linear_solver,
                 "unknowns": unknowns,
+                "stored": stored,
+                "mflop": mflop,
             }
         )
         del problem, solver
@@ -130,7 +139,8 @@ def row(r: dict[str, Any]) -> list[Any]:
     its = max(r["jacobians"], 1)
     per = {k: 1e3 * t / its for k, t in r["events"].items()}
     return [
-        r["beams"], r["ranks"], r["unknowns"], r["linear_solver"],
+        r["beams"], r["ranks"], r["unknowns"], f"{r['stored'] / 1e6:.2f}",
+        r["linear_solver"], f"{r['mflop']:.0f}",
         f"{r['setup']:.2f}", f"{r['solve']:.2f}", f"{r['setup'] + r['solve']:.2f}",
         f"{r['iterations']}" + (f" (+{r['failed']})" if r["failed"] else ""),
         f"{1e3 * r['solve'] / its:.1f}",
@@ -142,7 +152,8 @@ def row(r: dict[str, Any]) -> list[Any]:
 
 
 HEADERS = [
-    "beams", "ranks", "unknowns", "LU", "set-up s", "solve s", "total s", "Newton its",
+    "beams", "ranks", "unknowns", "stored entries (millions)", "LU", "LU MFlop", "set-up s",
+    "solve s", "total s", "Newton its",
     "ms/it", "residual ms/it", "Jacobian ms/it", "LU factor ms/it", "LU solve ms/it",
     "peak MB per rank", "+MB per rank",
 ]  # fmt: skip
