@@ -16,6 +16,10 @@ most of a Newton iteration:
 The vectors and matrices are those of DOLFINx to the last bit (``tests/unit/test_assembly.py``).
 On the report's two-beam chain (54 unknowns, 9 blocks) a residual takes 0.11 ms instead of
 0.30 ms and a Newton matrix 0.27 ms instead of 0.45 ms.
+
+:func:`create_matrix` makes the block matrix those callbacks fill, with the nonzeros the
+forms' integrals touch and no more: DOLFINx 0.11's pattern of the joints' facet integrals
+adds dense rows.
 """
 
 from __future__ import annotations

@@ -188,11 +188,11 @@ class Solver:
         # DOLFINx leaves the options in PETSc's database (petsc4py's ``del`` misses the pushed
         # prefix), and MUMPS reads its own at the first factorisation: they go with the solver
         weakref.finalize(self, _forget_options, self.prefix)
+        if kind == "mpi":  # the nonzeros the forms touch, not those DOLFINx 0.11 allocates
+            self._exact_matrix()
         # the same assembly as DOLFINx's callbacks, without their per-call set-up (assembly.py)
         # (with "mip" the predictor moves on before each matrix; the half-angle forms' y
         # follows x at every assignment)
-        if kind == "mpi":  # the nonzeros the forms touch, not those DOLFINx 0.11 allocates
-            self._exact_matrix()
         layout: Any = self._nlp.b.getAttr("_blocks")
         self._callbacks = Callbacks(
             self.F, self.J, unknowns, problem.bcs, layout,
@@ -216,9 +216,10 @@ class Solver:
     def _exact_matrix(self) -> None:
         """Replace the SNES's matrix by one with only the nonzeros the forms touch.
 
-        See :func:`fenicsbeam.assembly.create_matrix`. On the 1000-beam chain it stores 2.9
-        instead of 4.1 million entries; a Newton matrix takes 58 ms instead of 136 ms and
-        MUMPS' factorisation 100 instead of 184 MFlop, 122 ms instead of 180 ms.
+        See :func:`fenicsbeam.assembly.create_matrix`. On the 1000-beam chain
+        (``benchmarks/bench_chain.py``) it stores 2.9 instead of 4.1 million entries; a
+        Newton matrix takes 58 ms instead of 124 ms, and MUMPS' factorisation 100 instead of
+        184 MFlop, 107 ms instead of 175 ms.
         """
         nlp: Any = self._nlp
         old = nlp.A

@@ -206,3 +206,16 @@ def test_the_matrix_holds_the_entries_the_forms_touch(problem):
         A.setValue(lo, far, 0.0, addv=PETSc.InsertMode.ADD)
         with pytest.raises(PETSc.Error):
             A.setValue(lo, far, 1.0, addv=PETSc.InsertMode.ADD)
+
+
+@pytest.mark.mpi
+def test_the_matrix_is_not_made_without_the_maps_to_the_spaces_meshes():
+    """Without the entity maps from the integration mesh to the groups' submeshes the
+    integrals' cells cannot be mapped: no matrix (the solver keeps DOLFINx's)."""
+    from fenicsbeam.assembly import create_matrix
+
+    solver = Solver(BeamProblem(SCENES["report_chain"]()))
+    lgmaps = solver._nlp.A.getLGMap()
+    assert create_matrix(solver.J, lgmaps, []) is None
+    A = create_matrix(solver.J, lgmaps, solver.problem.entity_maps)
+    assert A is not None and A.getSize() == solver._nlp.A.getSize()
