@@ -14,7 +14,7 @@ rows also give its factorisation's flops (RINFOG(1)) and the entries of its fact
 counts: the time to the answer is the solve column. The symmetric factorisation (LDL^T) is
 right for this chain only because its Newton matrix is symmetric; the solver does not
 choose it (follower loads and moments make the tangent unsymmetric). A markdown table goes
-to stdout.
+to stdout, with how far from symmetric the Newton matrix is at the answer.
 """
 
 from __future__ import annotations
@@ -88,6 +88,16 @@ def run(n: int, name: str) -> dict[str, Any]:
         factor: Any = solver.snes.getKSP().getPC().getFactorMatrix()
         factors = {"mflop": factor.getMumpsRinfog(1) / 1e6, "entries": factor.getMumpsInfog(29)}
         del factor
+    asymmetry = float("nan")
+    if name == next(iter(SOLVERS)):  # the Newton matrix at the answer: how far from symmetric
+        from petsc4py import PETSc
+
+        A = solver._nlp.A
+        solver.snes.computeJacobian(solver._nlp.x, A, A)
+        D = A.transpose(PETSc.Mat())
+        D.axpy(-1.0, A)
+        asymmetry = D.norm(PETSc.NormType.FROBENIUS) / A.norm(PETSc.NormType.FROBENIUS)
+        D.destroy()
     its = max(events["SNESJacobianEval"]["count"], 1)
     per = {k: comm.allreduce(v["time"], op=MPI.MAX) * 1e3 / its for k, v in events.items()}
     return {
@@ -99,6 +109,7 @@ def run(n: int, name: str) -> dict[str, Any]:
         "factor": per["PCSetUp"],
         "triangular": per["KSPSolve"],
         "jacobian": per["SNESJacobianEval"],
+        "asymmetry": asymmetry,
         **factors,
     }
 
@@ -120,6 +131,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("run it serially: it launches mpiexec itself")
     t0 = time.perf_counter()
     rows = []
+    asymmetry = float("nan")
     for ranks in [int(r) for r in args.ranks.split(",")]:
         for name, (_, parallel) in SOLVERS.items():
             if ranks > 1 and not parallel:
@@ -128,6 +140,8 @@ def main(argv: list[str] | None = None) -> None:
             if ranks > 1:
                 cmd = [str(MPIEXEC), "-n", str(ranks), *cmd]
             r = run_json(cmd, timeout=3600)
+            if ranks == 1 and name == next(iter(SOLVERS)):
+                asymmetry = r["asymmetry"]
             print(f"  {name} on {ranks} rank(s): {r['solve']:.2f} s", file=sys.stderr)
             rows.append(
                 [
@@ -147,6 +161,7 @@ def main(argv: list[str] | None = None) -> None:
         f"{time.perf_counter() - t0:.0f} s; {load_average()}.\n"
     )
     print(markdown_table(headers, rows))
+    print(f"\n|A - A^T| / |A| of the Newton matrix at the answer (Frobenius): {asymmetry:.1e}")
 
 
 if __name__ == "__main__":
