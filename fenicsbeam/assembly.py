@@ -98,13 +98,14 @@ class Callbacks:
             ]
             self._rows, self._cols = spaces(F), cols
 
-    def install(self, snes: PETSc.SNES) -> None:
-        """Make these the residual and Newton-matrix callbacks of ``snes`` (same vectors)."""
+    def install(self, snes: PETSc.SNES, A: PETSc.Mat) -> None:
+        """Make these the residual and Newton-matrix callbacks of ``snes``, the matrix ``A``.
+
+        The residual vector stays the SNES's; ``A`` is also the preconditioning matrix.
+        """
         function: Any = snes.getFunction()
-        matrices: Any = snes.getJacobian()
-        b, (A, P) = function[0], matrices[:2]
-        snes.setFunction(self.residual, b)
-        snes.setJacobian(self.jacobian, A, P)
+        snes.setFunction(self.residual, function[0])
+        snes.setJacobian(self.jacobian, A, A)
 
     # -- the conditions ----------------------------------------------------------------------
     def _conditions(self) -> None:

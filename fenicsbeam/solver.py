@@ -199,7 +199,7 @@ class Solver:
             after_assign=problem.sync if problem.reduced else None,
             before_matrix=problem.predictor.advance if problem.uses_mip else None,
         )  # fmt: skip
-        self._callbacks.install(self.snes)
+        self._callbacks.install(self.snes, self._nlp.A)
         if problem.reduced:  # Newton on the nodal angles (planar "half-angle"): adds D
             self._half_angle = HalfAngleNewton(
                 self.snes, problem.unknowns, problem.form_unknowns, F_D, bcs=problem.bcs,
@@ -227,11 +227,8 @@ class Solver:
         if A is None:
             return
         A.setOptionsPrefix(old.getOptionsPrefix())
-        nlp._A = A  # (NonlinearProblem destroys it with the rest)
+        nlp._A = A  # (NonlinearProblem destroys it with the rest; the callbacks install it)
         old.destroy()
-        matrices: Any = self.snes.getJacobian()
-        jacobian, args, kargs = matrices[2]
-        self.snes.setJacobian(jacobian, A, A, args=args, kargs=kargs)
 
     def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
         """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
