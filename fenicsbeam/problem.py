@@ -75,6 +75,41 @@ def sum_forms(forms: Sequence[ufl.Form | None]) -> ufl.Form | None:
     return ufl.Form(integrals) if integrals else None
 
 
+def _with_unknown(
+    integrals: Sequence[ufl.Integral], f: dolfinx.fem.Function,
+    seen: dict[int, tuple[ufl.Integral, frozenset[int]]],
+) -> list[ufl.Integral]:  # fmt: skip
+    """The ``integrals`` whose integrand contains ``f``.
+
+    The others do not depend on ``f``: their derivative in ``f`` is zero. Left in, they
+    would be carried by every block's form to be differentiated to nothing, and hashed
+    for its signature on the way: each block of a chain held the whole Lagrangian.
+    ``seen`` keeps each integral's coefficients (by ``id``) once they are looked up.
+    """
+    found = []
+    for itg in integrals:
+        if id(itg) not in seen:  # (the integral is kept with its entry: its id stays its own)
+            ids = frozenset(map(id, ufl.algorithms.analysis.extract_coefficients(itg.integrand())))
+            seen[id(itg)] = (itg, ids)
+        if id(f) in seen[id(itg)][1]:
+            found.append(itg)
+    return found
+
+
+def _derivative(
+    integrals: Sequence[ufl.Integral], f: dolfinx.fem.Function, v: ufl.Argument
+) -> ufl.Form | None:
+    """``ufl.derivative(ufl.Form(integrals), f, v)``, ``None`` for no integrals.
+
+    Made integral by integral: UFL walks the whole expression of every form it makes (to
+    list its constants), and the form of ``integrals`` would be made only to be
+    differentiated.
+    """
+    if not integrals:
+        return None
+    return ufl.Form([itg.reconstruct(ufl.derivative(itg.integrand(), f, v)) for itg in integrals])
+
+
 def _split(
     w: ufl.core.expr.Expr,
 ) -> tuple[ufl.core.expr.Expr, ufl.core.expr.Expr, ufl.core.expr.Expr]:
@@ -299,10 +334,11 @@ class ChainProblem:
         tests = [g.test for g in self.groups] + [
             ufl.TestFunction(m.function_space) for m in self.multipliers
         ]
-        lagrangian = sum_forms(terms)
+        lagrangian = [itg for t in terms for itg in t.integrals()]
+        seen: dict[int, tuple[ufl.Integral, frozenset[int]]] = {}
         forms: list[ufl.Form | None] = []
         for f, v, vw in zip(self.form_unknowns, tests, self.virtual_work, strict=True):
-            F = None if lagrangian is None else ufl.derivative(lagrangian, f, v)
+            F = _derivative(_with_unknown(lagrangian, f, seen), f, v)  # (only f's terms)
             forms.append(vw if F is None and vw is None else F if vw is None else F - vw)
         return forms
 
@@ -354,6 +390,7 @@ class ChainProblem:
         if mip:
             F = self.residual(strain=False)
         coupled = self._coupling() if not self._extra_energy else None
+        seen: dict[int, tuple[ufl.Integral, frozenset[int]]] = {}
         blocks: list[list[ufl.Form | None]] = []
         for i, Fi in enumerate(F):
             row: list[ufl.Form | None] = []
@@ -362,7 +399,11 @@ class ChainProblem:
                     row.append(None)
                     continue
                 trial = ufl.TrialFunction(f.function_space)
-                Jij = None if Fi is None else ufl.derivative(Fi, f, trial)
+                Jij: ufl.Form | None = None
+                if Fi is not None and coupled is None:
+                    Jij = ufl.derivative(Fi, f, trial)
+                elif Fi is not None:  # (the terms of Fi without f left out)
+                    Jij = _derivative(_with_unknown(Fi.integrals(), f, seen), f, trial)
                 if coupled is None and Jij is not None:
                     Jij = ufl.algorithms.expand_derivatives(Jij)
                     Jij = None if Jij.empty() else Jij
