@@ -52,9 +52,14 @@ SOLVERS: dict[str, tuple[dict[str, Any], bool]] = {
     "MUMPS, METIS": ({"mat_mumps_icntl_7": 5}, True),
     "MUMPS, PORD": ({"mat_mumps_icntl_7": 4}, True),
     "MUMPS, AMD, no scaling": ({"mat_mumps_icntl_8": 0}, True),
+    # (diagonal scaling: a tenth of the default's cost, but Lee's frame's arc length then
+    # fails a factorisation on 2 ranks: demos/demo_lee_frame.py)
+    "MUMPS, AMD, diagonal scaling": ({"mat_mumps_icntl_8": 1}, True),
     "MUMPS, AMD, ICNTL(13) = 1": ({"mat_mumps_icntl_13": 1}, True),
     # the chain's Newton matrix is symmetric (dead forces, the "mip" tangent): LDL^T
     "MUMPS LDL^T, AMD": ({"pc_type": "cholesky"}, True),
+    "MUMPS LDL^T, METIS": ({"pc_type": "cholesky", "mat_mumps_icntl_7": 5}, True),
+    "MUMPS LDL^T, PORD": ({"pc_type": "cholesky", "mat_mumps_icntl_7": 4}, True),
     "SuperLU_DIST": ({"pc_factor_mat_solver_type": "superlu_dist"}, True),
     "PETSc LU, RCM": (_PETSC_LU, False),
     "PETSc LU, RCM, in FGMRES": (

@@ -343,6 +343,16 @@ class ChainProblem:
         return forms
 
     @property
+    def symmetric_tangent(self) -> bool:
+        """The Newton matrix is symmetric: every term of the residual is an energy's.
+
+        Forces, distributed forces, springs, the joints' conditions, the gauge and added
+        energies are; so is the ``"mip"`` tangent's strain part, and the half-angle chain
+        rule keeps it. The virtual work of 3D moments, dead or follower, is not.
+        """
+        return all(w is None for w in self.virtual_work)
+
+    @property
     def uses_mip(self) -> bool:
         """Newton runs on the ``"mip"`` tangent: asked for, and on the load path.
 
@@ -854,6 +864,9 @@ class BeamProblem(ChainProblem):
         # homotopy of the solver stiffens them temporarily without recompiling
         present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
         has_loads = bool(self._joint_loads)
+        # the moments' work only where there are moments (it makes the matrix unsymmetric)
+        loads = np.array(list(self._joint_loads.values())).reshape(-1, 2, 9)
+        has_dead, has_follower = (bool(np.any(loads[:, :, k : k + 3])) for k in (3, 6))
         total: list[ufl.Form | None] = []
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]
@@ -884,13 +897,15 @@ class BeamProblem(ChainProblem):
                 F_c = ufl.as_vector([L[k] for k in range(9, 12)])
                 density -= lf * (ufl.dot(F_p, gp.u("+")) + ufl.dot(F_c, gc.u("-")))
                 for side, (g, rst) in enumerate(((gp, "+"), (gc, "-"))):
-                    Md = ufl.as_vector([L[9 * side + k] for k in range(3, 6)])
-                    Mf = ufl.as_vector([L[9 * side + k] for k in range(6, 9)])
-                    spin = kin.spatial_spin(g.q(rst), g.dq(rst))
-                    body = kin.material_spin(g.q(rst), g.dq(rst))
-                    work[a if side == 0 else b].append(
-                        lf * (ufl.dot(Md, spin) + ufl.dot(Mf, body)) * self._dS(i)
-                    )
+                    moments: Any = 0
+                    if has_dead:
+                        Md = ufl.as_vector([L[9 * side + k] for k in range(3, 6)])
+                        moments += ufl.dot(Md, kin.spatial_spin(g.q(rst), g.dq(rst)))
+                    if has_follower:
+                        Mf = ufl.as_vector([L[9 * side + k] for k in range(6, 9)])
+                        moments += ufl.dot(Mf, kin.material_spin(g.q(rst), g.dq(rst)))
+                    if has_dead or has_follower:
+                        work[a if side == 0 else b].append(lf * moments * self._dS(i))
             total.append(density * self._dS(i))
         joints = sum_forms(total)
         assert joints is not None
