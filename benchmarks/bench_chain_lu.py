@@ -11,10 +11,11 @@ iteration (slowest rank) the factorisation, the triangular solves and the Jacobi
 rows also give its factorisation's flops (RINFOG(1)) and the entries of its factors
 (INFOG(29)). PETSc's own LU is serial only. The solvers leave Newton's steps exact or not
 (PETSc's LU does not pivot across rows, so it loses digits), which shows in the iteration
-counts: the time to the answer is the solve column. The symmetric factorisation (LDL^T) is
-right for this chain only because its Newton matrix is symmetric; the solver does not
-choose it (follower loads and moments make the tangent unsymmetric). A markdown table goes
-to stdout, with how far from symmetric the Newton matrix is at the answer.
+counts: the time to the answer is the solve column. The solver factorises this chain's
+Newton matrix as LDL^T, for it is symmetric (dead forces, no 3D moments: ``Solver.symmetric``;
+the table prints how far from symmetric it is at the answer), with AMD's ordering serially
+and METIS' in parallel; each row gives its factorisation, ordering and scaling. A markdown
+table goes to stdout.
 """
 
 from __future__ import annotations
@@ -46,26 +47,37 @@ _PETSC_LU = {
     "pc_factor_nonzeros_along_diagonal": 1e-14,
 }
 
+_LU: dict[str, Any] = {"pc_type": "lu"}
+_LDLT: dict[str, Any] = {"pc_type": "cholesky"}
+
 SOLVERS: dict[str, tuple[dict[str, Any], bool]] = {
     # name: (PETSc options over the solver's, runs in parallel)
-    "MUMPS, AMD (the default)": ({}, True),
-    "MUMPS, METIS": ({"mat_mumps_icntl_7": 5}, True),
-    "MUMPS, PORD": ({"mat_mumps_icntl_7": 4}, True),
-    "MUMPS, AMD, no scaling": ({"mat_mumps_icntl_8": 0}, True),
+    "MUMPS LDL^T, AMD (the default serially)": ({**_LDLT, "mat_mumps_icntl_7": 0}, True),
+    "MUMPS LDL^T, METIS (the default in parallel)": ({**_LDLT, "mat_mumps_icntl_7": 5}, True),
+    "MUMPS LDL^T, PORD": ({**_LDLT, "mat_mumps_icntl_7": 4}, True),
+    "MUMPS LU, AMD": ({**_LU, "mat_mumps_icntl_7": 0}, True),
+    "MUMPS LU, METIS": ({**_LU, "mat_mumps_icntl_7": 5}, True),
+    "MUMPS LU, PORD": ({**_LU, "mat_mumps_icntl_7": 4}, True),
+    "MUMPS LU, AMD, no scaling": ({**_LU, "mat_mumps_icntl_7": 0, "mat_mumps_icntl_8": 0}, True),
     # (diagonal scaling: a tenth of the default's cost, but Lee's frame's arc length then
     # fails a factorisation on 2 ranks: demos/demo_lee_frame.py)
-    "MUMPS, AMD, diagonal scaling": ({"mat_mumps_icntl_8": 1}, True),
-    "MUMPS, AMD, ICNTL(13) = 1": ({"mat_mumps_icntl_13": 1}, True),
-    # the chain's Newton matrix is symmetric (dead forces, the "mip" tangent): LDL^T
-    "MUMPS LDL^T, AMD": ({"pc_type": "cholesky"}, True),
-    "MUMPS LDL^T, METIS": ({"pc_type": "cholesky", "mat_mumps_icntl_7": 5}, True),
-    "MUMPS LDL^T, PORD": ({"pc_type": "cholesky", "mat_mumps_icntl_7": 4}, True),
-    "SuperLU_DIST": ({"pc_factor_mat_solver_type": "superlu_dist"}, True),
-    "PETSc LU, RCM": (_PETSC_LU, False),
-    "PETSc LU, RCM, in FGMRES": (
-        {**_PETSC_LU, "ksp_type": "fgmres", "ksp_rtol": 1e-6, "ksp_atol": 0.0, "ksp_max_it": 10},
-        False,
+    "MUMPS LU, AMD, diagonal scaling": (
+        {**_LU, "mat_mumps_icntl_7": 0, "mat_mumps_icntl_8": 1},
+        True,
     ),
+    "MUMPS LU, AMD, ICNTL(13) = 1": (
+        {**_LU, "mat_mumps_icntl_7": 0, "mat_mumps_icntl_13": 1},
+        True,
+    ),
+    "SuperLU_DIST": ({**_LU, "pc_factor_mat_solver_type": "superlu_dist"}, True),
+    "PETSc LU, RCM": ({**_LU, **_PETSC_LU}, False),
+    "PETSc LU, RCM, in FGMRES": (
+        {
+            **_LU, **_PETSC_LU,
+            "ksp_type": "fgmres", "ksp_rtol": 1e-6, "ksp_atol": 0.0, "ksp_max_it": 10,
+        },
+        False,
+    ),  # fmt: skip
 }
 
 

@@ -9,7 +9,9 @@ On small problems the warm set-up, not the solve, is most of the time to an answ
 (a phase's own time), as the mean over ``--repeat`` set-ups in one process after two
 warm-ups, for the cases of the work-precision benchmark at the sizes where the peers are
 fastest: the planar elastica (P3 x 8, the "half-angle" problem) and the 3D 45-degree bend
-(P3 x 8), both with the ``"mip"`` tangent. Phases:
+(P3 x 8), both with the ``"mip"`` tangent, and two 3D chains of the demos: the report's
+(two groups and a revolute joint, ``"mip"``) and Lee's frame (two groups, two rigid joints,
+arc length: the exact tangent). Phases:
 
 * mesh: the parent mesh, groups, submeshes, joint sites (``create_beam_mesh``), chords;
 * reference fields: the interpolated reference geometry (``ReferenceFields.create``);
@@ -117,12 +119,17 @@ def instrument(timer: PhaseTimer) -> None:
 
 
 def scenes() -> dict[str, Any]:
-    """The two cases, as the work-precision benchmark makes them."""
+    """The two cases as the work-precision benchmark makes them, and two 3D chains."""
     from bench_work_precision import scene
 
+    import fenicsbeam
+
+    meshes = HERE.parent / "meshes"
     return {
         "elastica, planar half-angle, P3 x 8": scene("elastica", 3, 8),
         "45° bend, 3D, P3 x 8": scene("bend45", 3, 8),
+        "report chain, 3D": fenicsbeam.load_scene(meshes / "report_chain.toml"),
+        "Lee's frame, 3D": fenicsbeam.load_scene(meshes / "lee_frame.toml"),
     }
 
 
