@@ -163,11 +163,11 @@ class Solver:
         self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
-        #: MUMPS factorises the Newton matrix as LDL^T: blocks, and no 3D moments
+        #: MUMPS factorises the Newton matrix as LDL^T: a symmetric tangent (no 3D moments)
+        #: in blocks (AIJ: MUMPS' LDL^T does not read BAIJ, a single group's matrix)
         self.symmetric = (
             kind == "mpi" and self.linear_solver == "mumps" and problem.symmetric_tangent
         )
-        symmetric = self.symmetric
         # tolerances: see _convergence_test, which replaces SNES's own test
         options: dict[str, Any] = {
             "snes_type": "newtonls",
@@ -176,7 +176,7 @@ class Solver:
             "snes_divergence_tolerance": 1e300,
             "ksp_type": "preonly",
             "pc_type": "lu",
-            **_lu_options(self.linear_solver, symmetric, comm.size > 1),
+            **_lu_options(self.linear_solver, self.symmetric, comm.size > 1),
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
@@ -521,11 +521,12 @@ def _lu_options(solver: str, symmetric: bool = False, parallel: bool = False) ->
     """PETSc options of one LU backend; MUMPS' LDL^T for a ``symmetric`` matrix.
 
     LDL^T reads one triangle and stores half the factor: on the 1000-beam chain
-    (``benchmarks/bench_chain_lu.py``) 53 instead of 100 MFlop, a factorisation of 63
-    instead of 129 ms, the solve 1.70 instead of 2.86 s. Its pivots are MUMPS'
-    symmetric indefinite ones (1 x 1 and 2 x 2): the joints' and the gauge's multipliers
-    make the matrix a saddle point. ``parallel``: on more than one rank, METIS' ordering
-    (its elimination tree splits between the ranks; AMD's does not: 69 against 81 ms).
+    (``benchmarks/bench_chain_lu.py``, the README's table) 53 instead of 100 MFlop and a
+    factorisation about half as long. Its pivots are MUMPS' symmetric indefinite ones (1 x 1
+    and 2 x 2): the joints' and the gauge's multipliers make the matrix a saddle point.
+    ``parallel``: on more than one rank, METIS' ordering, whose elimination tree splits
+    between the ranks (AMD's does not, and its factorisation was slower on 2 ranks than on
+    one); it costs the chain's first step digits and Newton a few more iterations.
     """
     if solver == "petsc":
         # Banded block LU on BAIJ: each node's 8 x 8 diagonal block is inverted with partial
