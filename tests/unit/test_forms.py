@@ -54,11 +54,12 @@ def test_blocks_hold_the_integrals_of_their_unknowns(tangent: str) -> None:
             assert {t for t, _ in _nonzero(F[i])} == {"interior_facet"}
         full_rest = ufl.derivative(whole(tangent == "exact"), f, test)
         for j, g in enumerate(unknowns):
-            if J[i][j] is None:
-                continue
             expected = _nonzero(ufl.derivative(full_rest, g, ufl.TrialFunction(g.function_space)))
             if tangent == "mip" and i == j < G:
                 expected |= _nonzero(problem._strain_tangent(i))
+            if J[i][j] is None:  # a zero block: nothing to leave out
+                assert not expected, (i, j)
+                continue
             assert _nonzero(J[i][j]) == expected, (i, j)
             if i != j:
                 assert {t for t, _ in _nonzero(J[i][j])} == {"interior_facet"}, (i, j)
