@@ -163,8 +163,9 @@ class Solver:
         self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
-        #: MUMPS factorises the Newton matrix as LDL^T: a symmetric tangent (no 3D moments)
-        #: in blocks (AIJ: MUMPS' LDL^T does not read BAIJ, a single group's matrix)
+        #: MUMPS factorises the Newton matrix as LDL^T (unless ``petsc_options`` say otherwise):
+        #: a symmetric tangent (no 3D moments) in blocks (AIJ: MUMPS' LDL^T does not read
+        #: BAIJ, a single group's matrix)
         self.symmetric = (
             kind == "mpi" and self.linear_solver == "mumps" and problem.symmetric_tangent
         )
