@@ -14,8 +14,9 @@ rows also give its factorisation's flops (RINFOG(1)) and the entries of its fact
 counts: the time to the answer is the solve column. The solver factorises this chain's
 Newton matrix as LDL^T, for it is symmetric (dead forces, no 3D moments: ``Solver.symmetric``;
 the table prints how far from symmetric it is at the answer), with AMD's ordering serially
-and METIS' in parallel; each row gives its factorisation, ordering and scaling. A markdown
-table goes to stdout.
+and METIS' in parallel; each row gives its factorisation, ordering and scaling, and the
+residual after the first Newton step from the straight chain (from 1e-6: how many digits
+that nearly singular solve kept). A markdown table goes to stdout.
 """
 
 from __future__ import annotations
@@ -94,12 +95,14 @@ def run(n: int, name: str) -> dict[str, Any]:
     options, _ = SOLVERS[name]
     solver = Solver(BeamProblem(chain(n), comm), petsc_options=options)
     comm.Barrier()
+    solver.snes.setConvergenceHistory(length=10_000, reset=False)  # (every Newton solve)
     before = event_snapshot()
     t0 = time.perf_counter()
     report = solver.solve()
     comm.Barrier()
     seconds = time.perf_counter() - t0
     events = event_delta(before, event_snapshot())
+    history, _ = solver.snes.getConvergenceHistory()
     factors = {"mflop": float("nan"), "entries": float("nan")}
     if options.get("pc_factor_mat_solver_type", "mumps") == "mumps":
         factor: Any = solver.snes.getKSP().getPC().getFactorMatrix()
@@ -127,6 +130,8 @@ def run(n: int, name: str) -> dict[str, Any]:
         "triangular": per["KSPSolve"],
         "jacobian": per["SNESJacobianEval"],
         "asymmetry": asymmetry,
+        # the residual after the first Newton step from the straight chain (from 1e-6)
+        "first": float(history[1]) if len(history) > 1 else float("nan"),
         **factors,
     }
 
@@ -165,12 +170,14 @@ def main(argv: list[str] | None = None) -> None:
                     ranks, name, r["iterations"] if r["converged"] else "failed",
                     f"{r['solve']:.2f}", f"{r['factor']:.1f}", f"{r['triangular']:.1f}",
                     f"{r['jacobian']:.1f}", f"{r['mflop']:.0f}", f"{r['entries'] / 1e6:.2f}",
+                    f"{r['first']:.1e}",
                 ]
             )  # fmt: skip
     command = " ".join([".venv/bin/python", "benchmarks/bench_chain_lu.py", *sys.argv[1:]])
     headers = [
         "ranks", "linear solver", "Newton its", "solve s", "factorisation ms/it",
         "triangular solves ms/it", "Jacobian ms/it", "MFlop", "factor entries (millions)",
+        "residual after the first step",
     ]  # fmt: skip
     print(
         f"## Linear solvers on the {args.beams}-beam chain ({machine()})\n\n`{command}`: one "
