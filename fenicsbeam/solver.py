@@ -224,8 +224,8 @@ class Solver:
 
         See :func:`fenicsbeam.assembly.create_matrix`. On the 1000-beam chain
         (``benchmarks/bench_chain.py``) it stores 2.9 instead of 4.1 million entries; a
-        Newton matrix takes 58 ms instead of 124 ms, and MUMPS' factorisation 100 instead of
-        184 MFlop, 107 ms instead of 175 ms.
+        Newton matrix takes 58 ms instead of 124 ms, and MUMPS' LU factorisation 100 instead
+        of 184 MFlop, 107 ms instead of 175 ms (measured before LDL^T became the chain's).
         """
         nlp: Any = self._nlp
         old = nlp.A
