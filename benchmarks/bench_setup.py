@@ -110,6 +110,7 @@ def instrument(timer: PhaseTimer) -> None:
     for name in ("residual", "jacobian", "mip_residual"):
         timer.wrap(problem.ChainProblem, name, "forms (UFL)")
     timer.wrap(ufl.form.Form, "_compute_signature", "signatures (UFL)")
+    timer.wrap(jit, "sign", "signatures (UFL)")  # (fenicsbeam.signature: UFL's, faster)
     timer.wrap(jit, "compiled_forms", "cache look-up")
     timer.wrap(jit, "forms", "DOLFINx forms")
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")

@@ -41,6 +41,8 @@ import numpy as np
 import ufl
 import ufl.corealg.dag_traverser
 
+from .signature import sign
+
 __all__ = ["compile_parts", "compiled_forms", "forms", "leaves", "no_dispatch_cache"]
 
 
@@ -95,6 +97,8 @@ class _Build:
 
 def _module_name(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> str:
     """FFCx's name of the module of ``part`` (its cache key)."""
+    for form in part:
+        sign(form)  # (UFL's signature, faster)
     signature = ffcx_jit._compute_option_signature(options) + ffcx_jit._compilation_signature(
         jit["cffi_extra_compile_args"], jit["cffi_debug"]
     )

@@ -1,0 +1,206 @@
+"""UFL's form signatures (the JIT cache's keys), the same strings, in fewer passes.
+
+A warm set-up spends a third of its time or more on :meth:`ufl.Form.signature`: a chain's
+dozen forms cost 30-50 ms of its 70-90 ms. UFL walks each form's expression five times for
+it: to list the arguments and coefficients, to number the counted terminals, to number the
+free indices, and to hash every node, on top of the walk that listed the constants when the
+form was made. :func:`sign` walks it twice (the terminals in UFL's order, then the hashes)
+and stores on the form what UFL would have computed: its arguments, coefficients and
+geometric quantities, its terminal numbering and its signature, the same values to the last
+character (``tests/unit/test_signature.py`` compares them on every form of the demos'
+scenes). FFCx names a module by the signatures, so a module compiled by FFCx is the one
+found here and the reverse.
+
+Exactness needs UFL's order of traversal: free indices are numbered in the order a
+pre-order walk of each integrand first meets them, with the nodes deduplicated by
+structural equality, which this keeps. A node's hash is a function of its structure and the
+terminals' data only, so the hashes are memoised by ``id`` (a node met twice, or two equal
+nodes, hash the same). :func:`sign` does nothing (UFL computes the signature when asked)
+where the UFL functions it follows are not the ones it was written against, compared by
+the hash of their modules' files (:func:`fast`), or where a form holds what it does not
+handle (base form operators).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import ufl
+import ufl.algorithms.analysis
+import ufl.algorithms.signature
+import ufl.corealg.traversal
+from ufl.algorithms.domain_analysis import canonicalize_metadata
+from ufl.algorithms.signature import compute_multiindex_hashdata
+from ufl.argument import BaseArgument
+from ufl.classes import (
+    Argument,
+    Coefficient,
+    Constant,
+    ConstantValue,
+    GeometricQuantity,
+    Label,
+    Mesh,
+    MultiIndex,
+)
+from ufl.coefficient import BaseCoefficient
+from ufl.core.base_form_operator import BaseFormOperator
+from ufl.utils.counted import Counted
+
+__all__ = ["fast", "sign"]
+
+#: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
+_DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
+
+
+def _followed_source() -> str:
+    """SHA-256 of the UFL modules whose functions :func:`sign` reproduces.
+
+    (Whole files: ``inspect.getsource`` of the dozen functions takes 14 ms, reading the
+    files 0.1 ms; a change anywhere in them switches the fast path off.)
+    """
+    followed: list[Any] = [
+        ufl.algorithms.signature,  # compute_{multiindex,terminal,expression,form}_hashdata
+        ufl.algorithms.analysis,  # extract_type, extract_terminals_with_domain
+        ufl.corealg.traversal,  # unique_pre_traversal
+        ufl.form,  # Form: _analyze_form_arguments, _analyze_domains, terminal_numbering, ...
+    ]
+    digest = hashlib.sha256()
+    try:
+        for module in followed:
+            digest.update(Path(module.__file__).read_bytes())
+    except (OSError, TypeError):  # (no sources installed: follow nothing)
+        return ""
+    return digest.hexdigest()
+
+
+#: The hash of UFL 2026.1.0's modules (:func:`_followed_source`).
+_WRITTEN_AGAINST = "9b293968f487d1a85c2e0123f838b70ec17c568f189e87b1285a514b46295503"
+
+
+@functools.cache
+def fast() -> bool:
+    """UFL's modules are those :func:`sign` was written against: it computes signatures."""
+    return _followed_source() == _WRITTEN_AGAINST
+
+
+def sign(form: Any) -> None:
+    """Compute and store UFL's signature of the :class:`ufl.Form` ``form``.
+
+    What UFL computes on the way goes into the form's own caches too. A no-op where the
+    form has its signature already, or where :func:`fast` is false, or the form holds base
+    form operators: UFL then computes it when asked.
+    """
+    if form._signature is not None or not fast():
+        return
+    integrals = form.integrals()
+    # 1. The unique terminals of each integrand in UFL's pre-order (compute_terminal_hashdata)
+    terminals: list[Any] = []
+    for itg in integrals:
+        root = itg.integrand()
+        visited = {root}
+        lifo = [root]
+        while lifo:
+            e = lifo.pop()
+            if e._ufl_is_terminal_:
+                terminals.append(e)
+                continue
+            if isinstance(e, BaseFormOperator):
+                return
+            for op in e.ufl_operands:
+                if op not in visited:
+                    visited.add(op)
+                    lifo.append(op)
+    unique = list(dict.fromkeys(terminals))
+    if form._arguments is None or form._coefficients is None:
+        if not _analyse_arguments(form, unique):
+            return
+    if form._terminal_numbering is None:
+        by_class: dict[type, list[Any]] = {}
+        for t in unique:
+            if isinstance(t, Counted):
+                by_class.setdefault(t._counted_class, []).append(t)
+        form._terminal_numbering = {
+            e: i for group in by_class.values() for i, e in enumerate(_by_count(group))
+        }
+    renumbering = dict(form.domain_numbering())
+    renumbering.update(form._terminal_numbering)
+    # 2. The terminals' data, indices numbered as first met
+    data: dict[Any, Any] = {}
+    indices: dict[Any, int] = {}
+    for t in terminals:
+        if t in data:
+            continue
+        if isinstance(t, MultiIndex):
+            data[t] = compute_multiindex_hashdata(t, indices)
+        elif isinstance(t, _DATA):
+            data[t] = t._ufl_signature_data_(renumbering)
+        else:  # (UFL raises on it: let it)
+            return
+    # 3. Each node's hash from its operands' (compute_expression_hashdata), post-order
+    sha = hashlib.sha512
+    digest: dict[int, bytes] = {}
+    hashdata = []
+    for itg in integrals:
+        root = itg.integrand()
+        stack = [root]
+        while stack:
+            e = stack[-1]
+            key = id(e)
+            if key in digest:
+                stack.pop()
+            elif e._ufl_is_terminal_:
+                digest[key] = sha(str([data[e]]).encode("utf-8")).digest()
+                stack.pop()
+            else:
+                ops = e.ufl_operands
+                pending = [op for op in ops if id(op) not in digest]
+                if pending:
+                    stack.extend(pending)
+                    continue
+                node = [e._ufl_typecode_, *[digest[id(op)] for op in ops]]
+                digest[key] = sha(str(node).encode("utf-8")).digest()
+                stack.pop()
+        hashdata.append(
+            (
+                digest[id(root)],
+                itg.ufl_domain()._ufl_signature_data_(renumbering),
+                itg.integral_type(),
+                tuple(
+                    (d._ufl_signature_data_(renumbering), it)
+                    for d, it in itg.extra_domain_integral_type_map().items()
+                ),
+                itg.subdomain_id(),
+                canonicalize_metadata(itg.metadata()),
+            )
+        )
+    form._signature = hashlib.sha512(str(hashdata).encode("utf-8")).hexdigest()
+
+
+def _by_count(items: list[Any]) -> list[Any]:
+    return sorted(items, key=lambda x: x.count())
+
+
+def _analyse_arguments(form: Any, unique: list[Any]) -> bool:
+    """``Form._analyze_form_arguments`` from the terminals; false where UFL would raise."""
+    arguments = [t for t in unique if isinstance(t, BaseArgument)]
+    coefficients = [t for t in unique if isinstance(t, BaseCoefficient)]
+    quantities = [t for t in unique if isinstance(t, GeometricQuantity)]
+    numbers = {f: (f.number(), f.part()) for f in arguments}
+    counts = {f: f.count() for f in coefficients}
+    if len(numbers) != len(set(numbers.values())) or len(counts) != len(set(counts.values())):
+        return False
+    if not all(isinstance(g._domain, Mesh) for g in quantities):
+        return False
+    kinds: dict[Any, tuple[str, int]] = {}
+    for g in quantities:
+        kind: Any = type(g)  # (its UFL name)
+        kinds[g] = (kind.name, g._domain._ufl_id)
+    if len(kinds) != len(set(kinds.values())):
+        return False
+    form._arguments = tuple(sorted(set(arguments), key=lambda x: x.number()))
+    form._coefficients = tuple(_by_count(list(set(coefficients))))
+    form._geometric_quantities = sorted(quantities, key=kinds.__getitem__)
+    return True

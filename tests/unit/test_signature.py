@@ -1,0 +1,61 @@
+"""``fenicsbeam.signature.sign`` gives every form UFL's own signature and analysis."""
+
+from pathlib import Path
+
+from mpi4py import MPI
+
+import pytest
+import ufl
+
+import fenicsbeam
+import fenicsbeam.jit
+import fenicsbeam.signature
+from fenicsbeam.solver import Solver, discretise
+
+MESHES = Path(__file__).resolve().parents[2] / "meshes"
+
+
+def _compiled_forms(scene, monkeypatch) -> list[ufl.Form]:
+    """The forms a solver of ``scene`` hands to the JIT, unsigned."""
+    seen: list[ufl.Form] = []
+    monkeypatch.setattr(fenicsbeam.jit, "sign", seen.append)
+    Solver(discretise(scene, MPI.COMM_WORLD))
+    monkeypatch.undo()
+    return seen
+
+
+def test_written_against_this_ufl() -> None:
+    """The UFL functions ``sign`` follows are the ones it was written against (else it does
+    nothing, and this environment would not test it)."""
+    assert fenicsbeam.signature.fast()
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in MESHES.glob("*.toml")))
+def test_same_signature_and_analysis_as_ufl(name: str, monkeypatch) -> None:
+    """On every form of every demo's scene (3D and planar, the "mip" and exact tangents,
+    joints of every kind, arc length): the signature, and what UFL computes on the way
+    (arguments, coefficients, geometric quantities, terminal and domain numbering), are
+    UFL's, from a fresh copy of each form."""
+    forms = _compiled_forms(fenicsbeam.load_scene(MESHES / f"{name}.toml"), monkeypatch)
+    assert len(forms) >= 2
+    for form in forms:
+        ours, theirs = ufl.Form(form.integrals()), ufl.Form(form.integrals())
+        fenicsbeam.signature.sign(ours)
+        assert ours._signature is not None  # (computed here, not left to UFL)
+        assert ours.signature() == theirs.signature()
+        assert ours.arguments() == theirs.arguments()
+        assert ours.coefficients() == theirs.coefficients()
+        assert ours.geometric_quantities() == theirs.geometric_quantities()
+        assert ours.terminal_numbering() == theirs.terminal_numbering()
+        assert ours.domain_numbering() == theirs.domain_numbering()
+
+
+def test_left_to_ufl_where_not_followed(monkeypatch) -> None:
+    """Against other UFL modules than those it follows, ``sign`` leaves the form alone."""
+    forms = _compiled_forms(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)
+    monkeypatch.setattr(fenicsbeam.signature, "_WRITTEN_AGAINST", "another UFL's")
+    assert not fenicsbeam.signature.fast.__wrapped__()  # (uncached)
+    monkeypatch.setattr(fenicsbeam.signature, "fast", fenicsbeam.signature.fast.__wrapped__)
+    form = ufl.Form(forms[0].integrals())
+    fenicsbeam.signature.sign(form)
+    assert form._signature is None and form._terminal_numbering is None
