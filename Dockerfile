@@ -45,10 +45,11 @@ COPY . /opt/fenicsbeam
 WORKDIR /opt/fenicsbeam
 
 # Debian provides DOLFINx and numpy: --no-deps keeps pip from resolving the wheel pins of
-# pyproject.toml, --no-build-isolation uses Debian's setuptools (no download). Then the main
-# demo runs once: it checks the install and compiles its forms into the image's JIT cache.
+# pyproject.toml, --no-build-isolation uses Debian's setuptools (no download). Then every
+# demo runs once: it checks the install and compiles the demos' forms into the image's JIT
+# cache, so that no demo (nor a scene of the same kinds) compiles in a container.
 RUN pip install --no-deps --no-build-isolation --break-system-packages -e . \
- && python3 demos/demo_report_chain.py \
+ && for demo in demos/demo_*.py; do python3 "$demo" || exit 1; done \
  && rm -rf output \
  && chmod -R a+rwX "$FENICSBEAM_CACHE_DIR"
 

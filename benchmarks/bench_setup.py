@@ -26,7 +26,12 @@ arc length: the exact tangent). Phases:
 * SNES: the ``NonlinearProblem`` (matrix, vectors, KSP) and the solver's own callbacks;
 * other: what is left (scales, tolerances, Python).
 
-A markdown table goes to stdout.
+A second table gives DOLFINx's own floor: the warm set-up of a bare ``NonlinearProblem`` of
+the planar elastica's size (an interval of 8 cells, a P3 space of 3 components, one small
+nonlinear form, a Dirichlet condition, SNES with LU) and the time of its Newton iteration,
+what any solver built on DOLFINx's forms and PETSc's SNES pays before its model's forms.
+
+Markdown tables go to stdout.
 """
 
 from __future__ import annotations
@@ -157,6 +162,42 @@ def measure(s: Any, timer: PhaseTimer, repeat: int) -> tuple[dict[str, float], f
     return phases, 1e3 * total / repeat, unknowns
 
 
+def dolfinx_floor(repeat: int) -> tuple[float, float]:
+    """(warm set-up, Newton iteration) in ms of a bare DOLFINx ``NonlinearProblem``."""
+    from mpi4py import MPI
+
+    import dolfinx.fem.petsc
+    import numpy as np
+    import ufl
+
+    def build(k: int) -> Any:
+        msh = dolfinx.mesh.create_interval(MPI.COMM_SELF, 8, [0.0, 1.0])
+        V = dolfinx.fem.functionspace(msh, ("Lagrange", 3, (3,)))
+        u, v = dolfinx.fem.Function(V), ufl.TestFunction(V)
+        F = (ufl.inner(ufl.grad(u), ufl.grad(v)) + ufl.inner(u, u) * v[0] - v[1]) * ufl.dx
+        dofs = dolfinx.fem.locate_dofs_geometrical(V, lambda x: np.isclose(x[0], 0.0))
+        bc = dolfinx.fem.dirichletbc(np.zeros(3), dofs, V)
+        options = {
+            "snes_type": "newtonls", "snes_linesearch_type": "basic", "ksp_type": "preonly",
+            "pc_type": "lu", "snes_max_it": 10, "snes_convergence_test": "skip",
+        }  # fmt: skip
+        return dolfinx.fem.petsc.NonlinearProblem(
+            F, u, bcs=[bc], petsc_options_prefix=f"floor{k}_", petsc_options=options
+        )
+
+    for k in range(2):  # warm-ups (and the JIT)
+        build(k).solve()
+    t0 = time.perf_counter()
+    problems = [build(2 + k) for k in range(repeat)]
+    setup = (time.perf_counter() - t0) / repeat
+    iteration = float("inf")
+    for problem in problems:
+        t0 = time.perf_counter()
+        problem.solve()  # (10 iterations)
+        iteration = min(iteration, (time.perf_counter() - t0) / 10)
+    return 1e3 * setup, 1e3 * iteration
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=20, help="set-ups per case (20)")
@@ -176,6 +217,14 @@ def main(argv: list[str] | None = None) -> None:
     print(f"## Warm set-up by phase ({machine()})\n")
     print(f"`{command}`: mean of {args.repeat} set-ups after 2 warm-ups; {load_average()}.\n")
     print(markdown_table(headers, rows))
+    setup, iteration = dolfinx_floor(args.repeat)
+    print("\nDOLFINx's floor (a bare `NonlinearProblem`, 75 unknowns; see the docstring):\n")
+    print(
+        markdown_table(
+            ["warm set-up, ms (mean)", "Newton iteration, ms (best)"],
+            [[f"{setup:.1f}", f"{iteration:.2f}"]],
+        )
+    )
 
 
 if __name__ == "__main__":
