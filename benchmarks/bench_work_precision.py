@@ -31,7 +31,9 @@ The cold JIT of a form set (case, degree: each case at P2 by default, ``--jit al
 every degree, about 2 min more) is timed once in a subprocess with an empty cache. Tables
 (markdown) go to stdout, the plot and the raw numbers to ``output/benchmarks/``. With
 ``--peers``, ``benchmarks/peers/run.py``'s ``peer_results`` adds other codes (elastica and
-bend45) and the run-time ratios at equal error.
+bend45) and the run-time ratios at equal error. The time to reach an error is the least time
+at which a code gave that error or less (``common.interpolate_time``): a run's, or
+interpolated in log-log between two runs that bracket it; the same rule for every code.
 """
 
 from __future__ import annotations
@@ -548,7 +550,7 @@ def tables(
 
 
 def equal_error_table(case: str, mine: list[dict[str, Any]], peers: list[dict[str, Any]]) -> str:
-    """Time to reach each target error (log-log interpolation), per degree and peer."""
+    """Time to reach each target error (``interpolate_time``), per degree and peer."""
     curves: dict[str, tuple[list[float], list[float]]] = {}
     for r in mine:
         t, e = curves.setdefault(f"P{r['degree']}", ([], []))
@@ -572,7 +574,8 @@ def equal_error_table(case: str, mine: list[dict[str, Any]], peers: list[dict[st
         row += [_fmt(times[k] / finite[best], ".3g") if best else "—" for k in others]
         table.append(row)
     return (
-        "Time (warm set-up + solve, s) to reach each error, interpolated in log-log:\n\n"
+        "Time (warm set-up + solve, s) to reach each error (the least time of a run at or "
+        "below it, or interpolated in log-log between two runs that bracket it):\n\n"
         + markdown_table(headers, table)
     )
 

@@ -176,7 +176,12 @@ def refinement_curve(times: Sequence[float], errors: Sequence[float]) -> list[tu
 
 
 def interpolate_time(times: Sequence[float], errors: Sequence[float], target: float) -> float:
-    """Time to reach ``target`` error, interpolated in log-log along the refinement curve.
+    """Time to reach ``target`` error: the least time at which an error at or below it came.
+
+    That is a run whose error is ``target`` or less, or a point interpolated in log-log
+    between two consecutive runs of the refinement curve whose errors bracket ``target``.
+    (A coarse target that even the coarsest run beats is reached in that run's time: a
+    code is not slower at 1e-3 for being more accurate than asked.)
 
     Args:
         times: run times, in order of refinement (e.g. increasing element counts).
@@ -184,14 +189,17 @@ def interpolate_time(times: Sequence[float], errors: Sequence[float], target: fl
         target: the error at which the time is wanted.
 
     Returns:
-        The time, or nan when ``target`` lies outside the errors measured (no extrapolation).
+        The time, or nan when no run reaches ``target`` (no extrapolation to finer runs).
     """
+    reached = [
+        t for t, e in zip(times, errors, strict=True)
+        if math.isfinite(t) and math.isfinite(e) and e <= target
+    ]  # fmt: skip
     curve = refinement_curve(times, errors)
-    if len(curve) < 2:
-        return math.nan
-    le = np.log([e for _, e in curve])[::-1]  # increasing
-    lt = np.log([t for t, _ in curve])[::-1]
-    x = math.log(target)
-    if x < le[0] or x > le[-1]:
-        return math.nan
-    return float(np.exp(np.interp(x, le, lt)))
+    if len(curve) >= 2:
+        le = np.log([e for _, e in curve])[::-1]  # increasing
+        lt = np.log([t for t, _ in curve])[::-1]
+        x = math.log(target)
+        if le[0] <= x <= le[-1]:
+            reached.append(float(np.exp(np.interp(x, le, lt))))
+    return min(reached) if reached else math.nan
