@@ -24,10 +24,10 @@ adds dense rows.
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
@@ -36,7 +36,7 @@ import numpy as np
 import numpy.typing as npt
 from dolfinx import cpp as _cpp
 
-__all__ = ["Callbacks", "create_matrix"]
+__all__ = ["Callbacks", "block_lgmaps", "create_matrix"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
 _ADD: Any = PETSc.InsertMode.ADD
@@ -302,35 +302,56 @@ def _offsets(spaces: list[dolfinx.fem.FunctionSpace]) -> npt.NDArray[np.int64]:
     return np.cumsum([0, *sizes], dtype=np.int64)
 
 
-def _stacked_map(
-    comm: MPI.Comm, spaces: list[dolfinx.fem.FunctionSpace], lgmap: PETSc.LGMap
-) -> tuple[Any, npt.NDArray[np.int32]]:
-    """The index map of the blocks' stacked unknowns (owned of all, then ghosts of all).
+def _owned(spaces: list[dolfinx.fem.FunctionSpace]) -> tuple[int, int]:
+    """(owned, global) unknowns of the blocks ``spaces`` together."""
+    sizes = [
+        (V.dofmap.index_map_bs * V.dofmap.index_map.size_local,
+         V.dofmap.index_map_bs * V.dofmap.index_map.size_global)
+        for V in spaces
+    ]  # fmt: skip
+    return sum(n for n, _ in sizes), sum(N for _, N in sizes)
 
-    Returns the map (collective) and the permutation from the matrix's local layout (see
-    :func:`_offsets`) to the map's local indices.
+
+def block_lgmaps(
+    rows: list[dolfinx.fem.FunctionSpace], cols: list[dolfinx.fem.FunctionSpace]
+) -> tuple[PETSc.LGMap, PETSc.LGMap]:
+    """The local-to-global maps DOLFINx gives the block matrix (``kind="mpi"``) of these spaces.
+
+    The stacked numbering of ``dolfinx::common::stack_index_maps``: a rank's unknowns follow
+    those of the ranks before it, block after block, and a ghost takes its number on its
+    owner. Local order: each block's owned unknowns, then its ghosts, block after block.
+    Made from the spaces' index maps, without the matrix (collective).
     """
-    offsets = _offsets(spaces)
-    owned, ghosts, owners = [], [], []
-    for V, start in zip(spaces, offsets, strict=False):
-        imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
-        n, m = bs * imap.size_local, bs * imap.num_ghosts
-        owned.append(start + np.arange(n))
-        ghosts.append(start + n + np.arange(m))
-        owners.append(np.repeat(imap.owners, bs))
-    own, ghost = np.concatenate(owned), np.concatenate(ghosts)
-    perm = np.empty(offsets[-1], dtype=np.int32)
-    perm[own] = np.arange(len(own), dtype=np.int32)
-    perm[ghost] = len(own) + np.arange(len(ghost), dtype=np.int32)
-    global_ghosts = lgmap.getIndices()[ghost].astype(np.int64)
-    owner = np.concatenate(owners).astype(np.int32)
-    return _cpp.common.IndexMap(comm, len(own), global_ghosts, owner, 0), perm
+    maps: list[PETSc.LGMap] = []
+    for spaces in (rows, cols):
+        if spaces is not rows and len(spaces) == len(rows) and all(map(operator.is_, spaces, rows)):
+            maps.append(maps[0])  # (square: the same map, as DOLFINx shares it)
+            continue
+        comm = spaces[0].mesh.comm
+        bs = [V.dofmap.index_map_bs for V in spaces]
+        imaps = [V.dofmap.index_map for V in spaces]
+        local = np.cumsum([0] + [b * m.size_local for b, m in zip(bs, imaps, strict=True)])
+        offset = comm.exscan(int(local[-1])) or 0
+        # per rank: its offset, each block's offset in it and each block's first global index
+        table = np.array(
+            comm.allgather([offset, *local[:-1], *(m.local_range[0] for m in imaps)]),
+            dtype=np.int64,
+        ).reshape(comm.size, 1 + 2 * len(spaces))
+        indices = []
+        for f, (b, m) in enumerate(zip(bs, imaps, strict=True)):
+            indices.append(offset + local[f] + np.arange(b * m.size_local, dtype=np.int64))
+            owner = m.owners
+            start = table[owner, 0] + table[owner, 1 + f]
+            first = start + b * (m.ghosts - table[owner, 1 + len(spaces) + f])
+            indices.append((first[:, None] + np.arange(b)).ravel())
+        numbers: Any = np.concatenate(indices).astype(PETSc.IntType)
+        lgmap = PETSc.LGMap().create(numbers, comm=PETSc.COMM_SELF)
+        maps.append(lgmap)
+    return maps[0], maps[1]
 
 
 def create_matrix(
-    J: list[list[dolfinx.fem.Form | None]],
-    lgmaps: tuple[PETSc.LGMap, PETSc.LGMap],
-    maps: Sequence[dolfinx.mesh.EntityMap],
+    J: list[list[dolfinx.fem.Form | None]], maps: Sequence[dolfinx.mesh.EntityMap]
 ) -> PETSc.Mat | None:
     r"""The matrix of the blocks ``J`` (``kind="mpi"``) with the nonzeros their integrals touch.
 
@@ -348,7 +369,6 @@ def create_matrix(
 
     Args:
         J: the compiled blocks (``None``: a zero block).
-        lgmaps: the row and column local-to-global maps of DOLFINx's matrix of ``J``.
         maps: the entity maps from the forms' integration mesh to the spaces' meshes.
 
     Returns:
@@ -391,25 +411,19 @@ def create_matrix(
            for i in square]
     ).astype(np.int32)  # fmt: skip
     comm = forms[0][2].mesh.comm
-    map0, perm0 = _stacked_map(comm, rows, lgmaps[0])
-    map1, perm1 = _stacked_map(comm, cols, lgmaps[1])
-    pattern = _cpp.la.SparsityPattern(comm, [map0, map1], [1, 1])
-    for r, c in blocks:
-        for re, ce in zip(perm0[r], perm1[c], strict=True):
-            pattern.insert(re, ce)
-    pattern.insert_diagonal(perm0[diagonal])
-    pattern.finalize()
-    A: Any = _cpp.la.petsc.create_matrix(comm, pattern, None)
-    A.setLGMap(*lgmaps)
-    # PETSc squeezes the entries never set out at the first assembly: set them all to zero
     ncols = int(off1[-1])
     keys = [(r[:, :, None].astype(np.int64) * ncols + c[:, None, :]).ravel() for r, c in blocks]
     keys += [diagonal.astype(np.int64) * (ncols + 1)]
     entries = np.sort(np.concatenate(keys))  # (np.unique's hashing is 10 times slower)
     entries = entries[np.concatenate([[True], entries[1:] != entries[:-1]])]
-    indptr = np.searchsorted(entries // ncols, np.arange(int(off0[-1]) + 1)).astype(np.int32)
-    indices = (entries % ncols).astype(np.int32)
-    A.setValuesLocalCSR(indptr, indices, np.zeros(len(indices)), addv=_ADD)
+    A: Any = PETSc.Mat().create(comm)
+    A.setSizes((_owned(rows), _owned(cols)))
+    A.setType(PETSc.Mat.Type.AIJ)
+    A.setLGMap(*block_lgmaps(rows, cols))
+    A.setPreallocationCOOLocal(
+        (entries // ncols).astype(PETSc.IntType), (entries % ncols).astype(PETSc.IntType)
+    )
+    A.setValuesCOO(np.zeros(len(entries)), addv=_INSERT)
     A.assemble()
     A.setOption(PETSc.Mat.Option.IGNORE_ZERO_ENTRIES, True)
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)

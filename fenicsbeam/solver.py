@@ -6,13 +6,14 @@ A failed solve keeps the last converged load step in the unknowns and says why.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import math
 import os
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -181,21 +182,22 @@ class Solver:
         }
         options.update(petsc_options or {})
         self.prefix = f"fenicsbeam_{next(_counter)}_"
-        self._nlp = dolfinx.fem.petsc.NonlinearProblem(
-            self.F,
-            unknowns,
-            J=self.J,
-            bcs=problem.bcs,
-            kind=kind,
-            petsc_options_prefix=self.prefix,
-            petsc_options=options,
-        )
+        # blocks: the matrix with the nonzeros the forms touch, not those DOLFINx 0.11 makes
+        A = create_matrix(self.J, problem.entity_maps) if kind == "mpi" else None
+        with _newton_matrix(self.J, A):
+            self._nlp = dolfinx.fem.petsc.NonlinearProblem(
+                self.F,
+                unknowns,
+                J=self.J,
+                bcs=problem.bcs,
+                kind=kind,
+                petsc_options_prefix=self.prefix,
+                petsc_options=options,
+            )
         self.snes = self._nlp.solver
         # DOLFINx leaves the options in PETSc's database (petsc4py's ``del`` misses the pushed
         # prefix), and MUMPS reads its own at the first factorisation: they go with the solver
         weakref.finalize(self, _forget_options, self.prefix)
-        if kind == "mpi":  # the nonzeros the forms touch, not those DOLFINx 0.11 allocates
-            self._exact_matrix()
         # the same assembly as DOLFINx's callbacks, without their per-call set-up (assembly.py)
         # (with "mip" the predictor moves on before each matrix; the half-angle forms' y
         # follows x at every assignment)
@@ -218,23 +220,6 @@ class Solver:
         self.snes.setConvergenceTest(test)
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
-
-    def _exact_matrix(self) -> None:
-        """Replace the SNES's matrix by one with only the nonzeros the forms touch.
-
-        See :func:`fenicsbeam.assembly.create_matrix`. On the 1000-beam chain
-        (``benchmarks/bench_chain.py``) it stores 2.9 instead of 4.1 million entries; a
-        Newton matrix takes 58 ms instead of 124 ms, and MUMPS' LU factorisation 100 instead
-        of 184 MFlop, 107 ms instead of 175 ms (measured before LDL^T became the chain's).
-        """
-        nlp: Any = self._nlp
-        old = nlp.A
-        A = create_matrix(self.J, old.getLGMap(), self.problem.entity_maps)
-        if A is None:
-            return
-        A.setOptionsPrefix(old.getOptionsPrefix())
-        nlp._A = A  # (NonlinearProblem destroys it with the rest; the callbacks install it)
-        old.destroy()
 
     def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
         """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
@@ -549,6 +534,36 @@ def _lu_options(solver: str, symmetric: bool = False, parallel: bool = False) ->
             "mat_mumps_icntl_7": 5 if parallel else 0,
         }
     return {"pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 0}  # AMD ordering
+
+
+@contextlib.contextmanager
+def _newton_matrix(J: Any, A: PETSc.Mat | None) -> Iterator[None]:
+    """Have ``NonlinearProblem`` take ``A`` as the matrix of ``J`` (``None``: make its own).
+
+    :func:`fenicsbeam.assembly.create_matrix` stores only the nonzeros the forms touch: on
+    the 1000-beam chain (``benchmarks/bench_chain.py``) 2.9 instead of 4.1 million entries;
+    a Newton matrix then took 58 ms instead of 124 ms, and MUMPS' LU factorisation 100
+    instead of 184 MFlop, 107 ms instead of 175 ms (measured before LDL^T became the
+    chain's). Handed over here, DOLFINx's own matrix is never made (0.13 s and 50 MB there).
+    """
+    if A is None:
+        yield
+        return
+    original = dolfinx.fem.petsc.create_matrix
+
+    def same(a: Any, b: Any) -> bool:  # (NonlinearProblem keeps the forms, not the lists)
+        if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+            return len(a) == len(b) and all(map(same, a, b))
+        return a is b
+
+    def hand_over(a: Any, *args: Any, **kwargs: Any) -> PETSc.Mat:
+        return A if same(a, J) else original(a, *args, **kwargs)
+
+    dolfinx.fem.petsc.create_matrix = hand_over  # (NonlinearProblem makes its matrix by it)
+    try:
+        yield
+    finally:
+        dolfinx.fem.petsc.create_matrix = original
 
 
 def _convergence_test(

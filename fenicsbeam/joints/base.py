@@ -18,6 +18,7 @@ slide :math:`\delta = s_3\cdot(r_c - r_p)` (MODEL.md eqs. 15, 25, 31).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -32,15 +33,28 @@ __all__ = ["SPRINGS", "JointKind", "JointTerms", "orthonormal_basis"]
 
 
 def orthonormal_basis(axis: npt.ArrayLike | None) -> npt.NDArray[np.float64]:
-    """A rotation matrix whose third column is ``axis`` (identity for ``None``), shape (3, 3)."""
+    """A rotation matrix whose third column is ``axis`` (identity for ``None``), shape (3, 3).
+
+    The first column is ``e_k x axis``, normalised, for the ``e_k`` of the axis' smallest
+    component; the second completes the right-handed triad. (In floats, not numpy: a chain
+    asks for two per joint, and numpy's ``cross`` of one pair takes 20 microseconds.)
+    """
     if axis is None:
         return np.eye(3)
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    b1 = np.cross(helper, a)
-    b1 /= np.linalg.norm(b1)
-    return np.column_stack([b1, np.cross(a, b1), a])
+    x, y, z = (float(c) for c in np.ravel(axis))
+    n = math.sqrt(x * x + y * y + z * z)
+    a = (x / n, y / n, z / n)
+    k = min(range(3), key=lambda i: abs(a[i]))  # (the first of equal ones, as np.argmin)
+    h = tuple(1.0 if i == k else 0.0 for i in range(3))
+    b1 = _cross(h, a)
+    m = math.sqrt(b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2])
+    b1 = (b1[0] / m, b1[1] / m, b1[2] / m)
+    b2 = _cross(a, b1)
+    return np.array([[b1[i], b2[i], a[i]] for i in range(3)])
+
+
+def _cross(u: tuple[float, ...], v: tuple[float, ...]) -> tuple[float, float, float]:
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
 
 
 @dataclass(frozen=True)

@@ -215,7 +215,23 @@ def test_the_matrix_is_not_made_without_the_maps_to_the_spaces_meshes():
     from fenicsbeam.assembly import create_matrix
 
     solver = Solver(BeamProblem(SCENES["report_chain"]()))
-    lgmaps = solver._nlp.A.getLGMap()
-    assert create_matrix(solver.J, lgmaps, []) is None
-    A = create_matrix(solver.J, lgmaps, solver.problem.entity_maps)
+    assert create_matrix(solver.J, []) is None
+    A = create_matrix(solver.J, solver.problem.entity_maps)
     assert A is not None and A.getSize() == solver._nlp.A.getSize()
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["report_chain", "end_stop", "hanging_chain", "odd_joints"])
+def test_block_local_to_global_maps_are_dolfinx_s(name):
+    """``block_lgmaps`` numbers a block matrix's rows and columns as DOLFINx's
+    ``create_matrix`` does (owned unknowns rank after rank and block after block, ghosts at
+    their owners' numbers), so the solver need not make DOLFINx's matrix for them."""
+    from fenicsbeam.assembly import block_lgmaps
+
+    solver = Solver(BeamProblem(SCENES[name]()))
+    spaces = dolfinx.fem.petsc._extract_function_spaces
+    ours = block_lgmaps(spaces(solver.J, 0), spaces(solver.J, 1))
+    theirs = dolfinx.fem.petsc.create_matrix(solver.J, kind="mpi").getLGMap()
+    for a, b in zip(ours, theirs, strict=True):
+        assert np.array_equal(a.getIndices(), b.getIndices())
+    assert np.array_equal(solver._nlp.A.getLGMap()[0].getIndices(), ours[0].getIndices())
