@@ -20,7 +20,7 @@ import shlex
 import subprocess
 import sys
 import sysconfig
-from collections.abc import Callable
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -168,22 +168,48 @@ def _finish(build: _Build) -> tuple[list[Any], Any]:
     return ffcx_jit._load_objects(build.cache_dir, build.name, build.form_names)
 
 
+def _module_names(
+    part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]
+) -> tuple[str, list[str], Path]:
+    """A part's module name, its forms' names and its folder of the cache."""
+    name = _module_name(part, options, jit)
+    names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
+    # 256 folders by module: one folder of thousands costs milliseconds per look-up
+    cache_dir = Path(jit["cache_dir"]) / hashlib.sha256(name.encode()).hexdigest()[:2]
+    return name, names, cache_dir
+
+
+def _options(jit: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """FFCx's options and the JIT's, completed with their defaults."""
+    no_dispatch_cache()
+    return ffcx.get_options({"scalar_type": dolfinx.default_scalar_type}), dolfinx.jit.get_options(
+        jit
+    )
+
+
+def _cached(
+    parts: list[list[ufl.Form]], jit: dict[str, Any]
+) -> list[tuple[str, list[str], Path]] | None:
+    """Each part's module, form names and folder if all are compiled already, else ``None``.
+
+    Looks only (``get_cached_module`` would claim a missing module for this process to
+    compile): a module is there when FFCx's ready file (``.c.cached``) is.
+    """
+    options, jit = _options(jit)
+    found = [_module_names(part, options, jit) for part in parts]
+    return found if all((d / f"{name}.c.cached").exists() for name, _, d in found) else None
+
+
 def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
     """Each part's compiled forms and module (on one process)."""
-    no_dispatch_cache()
-    options = ffcx.get_options({"scalar_type": dolfinx.default_scalar_type})
-    jit = dolfinx.jit.get_options(jit)
-    root = Path(jit["cache_dir"])
+    options, jit = _options(jit)
     done: dict[int, tuple[list[Any], Any]] = {}
     running: list[tuple[int, _Build]] = []
     waiting: _Build | None = None  # generated, not yet started
     workers = max(1, os.cpu_count() or 1)
     try:
         for k, part in enumerate(parts):
-            name = _module_name(part, options, jit)
-            names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
-            # 256 folders by module: one folder of thousands costs milliseconds per look-up
-            cache_dir = root / hashlib.sha256(name.encode()).hexdigest()[:2]
+            name, names, cache_dir = _module_names(part, options, jit)
             objects, module = ffcx_jit.get_cached_module(name, names, cache_dir, jit["timeout"])
             if objects is not None:
                 done[k] = (objects, module)
@@ -218,13 +244,43 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
 def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
     """Each part (a list of UFL forms) as one module: per part, (ufcx forms, module).
 
-    Collective on ``comm``: rank 0 compiles, the others then load from the cache.
+    Collective on ``comm``. With every module in the cache, each rank loads them at once;
+    else rank 0 compiles, the others then load from the cache (DOLFINx's way: its look-up
+    alone, UFL's signatures, once took rank 0 as long as the rest of a chain's set-up,
+    while the others waited).
     """
-    compiled: list[Any] = _on_rank_0_first(comm, parts, jit)
-    return compiled
+    if comm.size > 1:
+        cached = _cached(parts, jit)
+        if comm.allreduce(cached is not None, op=MPI.LAND):
+            assert cached is not None
+            return [ffcx_jit._load_objects(d, name, names) for name, names, d in cached]
+    return _on_rank_0_first(comm, parts, jit)
 
 
-_on_rank_0_first: Callable[..., Any] = dolfinx.jit.mpi_jit_decorator(_compile_parts)
+def _on_rank_0_first(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> Any:
+    """``_compile_parts`` on rank 0, then on the others (DOLFINx's ``mpi_jit_decorator``).
+
+    The others wait in a barrier they poll, asleep in between: in a blocking collective
+    MPICH spins, and a waiting rank took a core from rank 0's C compilers (a cold report
+    chain on 2 ranks: 11.5 s).
+    """
+    if comm.size == 1:
+        return _compile_parts(parts, jit)
+    compiled: Any = None
+    failure: BaseException | None = None
+    if comm.rank == 0:
+        try:
+            compiled = _compile_parts(parts, jit)
+        except Exception as e:  # (raised below, once the others know)
+            failure = e
+    request = comm.Ibarrier()
+    while not request.Test():
+        time.sleep(0.005)
+    if comm.bcast(failure is not None, root=0):
+        if failure is not None:
+            raise failure
+        raise RuntimeError("JIT compilation failed on rank 0")
+    return compiled if comm.rank == 0 else _compile_parts(parts, jit)
 
 
 def compiled_forms(
