@@ -117,7 +117,9 @@ def _start_frame(name: str, normal: Sequence[float] | None, tangent: FloatArray)
             f"{tuple(t.tolist())} at the start"
         )
     d1 /= norm
-    d2 = np.cross(t, d1)
+    d2 = np.array(  # t x d1 (numpy's cross of one pair is 20 microseconds)
+        [t[1] * d1[2] - t[2] * d1[1], t[2] * d1[0] - t[0] * d1[2], t[0] * d1[1] - t[1] * d1[0]]
+    )
     return np.column_stack([d1, d2, t])
 
 
@@ -951,7 +953,13 @@ def quaternion_to_matrix(q: npt.ArrayLike) -> FloatArray:
     return r / nrm2[:, None, None]
 
 
-def frame_to_quaternion(frames: npt.ArrayLike) -> FloatArray:
+#: Below this many rows one sequence is aligned a row at a time (fewer numpy calls).
+_ROW_AT_A_TIME = 64
+
+
+def frame_to_quaternion(
+    frames: npt.ArrayLike, starts: npt.ArrayLike | None = None
+) -> FloatArray:
     """Unit quaternions of rotation matrices by Shepperd's method, sign-aligned.
 
     Of 4 q0^2 = 1 + tr R, 4 q_i^2 = 1 + 2 R_ii - tr R (i = 1, 2, 3) the largest is taken with
@@ -962,6 +970,8 @@ def frame_to_quaternion(frames: npt.ArrayLike) -> FloatArray:
 
     Args:
         frames: rotation matrices, shape (n, 3, 3).
+        starts: the first rows of sequences aligned each on its own (the frames of many
+            beams in one call), increasing; ``None``: one sequence, ``[0]``.
 
     Returns:
         Unit quaternions (q0, q1, q2, q3), shape (n, 4), with R(q) = frames.
@@ -995,9 +1005,26 @@ def frame_to_quaternion(frames: npt.ArrayLike) -> FloatArray:
         w = 2.0 * np.sqrt(np.maximum(1.0 + 2.0 * diag[m, 2] - tr[m], 0.0))  # 4 q3
         q[m] = np.column_stack([d21[m] / w, s13[m] / w, s23[m] / w, 0.25 * w])
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    if q.shape[0] and q[0, 0] < 0.0:
-        q[0] = -q[0]
-    for i in range(1, q.shape[0]):
-        if np.dot(q[i], q[i - 1]) < 0.0:
-            q[i] = -q[i]
+    first = np.zeros(1, dtype=np.intp) if starts is None else np.asarray(starts, dtype=np.intp)
+    first = first[first < q.shape[0]]
+    if starts is None and q.shape[0] < _ROW_AT_A_TIME:  # (fewer numpy calls)
+        if q.shape[0] and q[0, 0] < 0.0:
+            q[0] = -q[0]
+        for i in range(1, q.shape[0]):
+            if np.dot(q[i], q[i - 1]) < 0.0:
+                q[i] = -q[i]
+        return q
+    q[first] *= np.where(q[first, 0] < 0.0, -1.0, 1.0)[:, None]
+    # Row i is negated when its product with row i - 1, as that one was left, is negative.
+    # With d_i = q_i . q_{i-1} of the rows as computed, the sign of row i is that of row
+    # i - 1 times the sign of d_i, and + for d_i = 0 or a first row: running products of
+    # sign(d_i), restarted there (the rows negated a row at a time, the same ones).
+    if q.shape[0] > 1:
+        d = np.concatenate([[0.0], np.einsum("ij,ij->i", q[1:], q[:-1])])
+        restart = d == 0.0
+        restart[first] = True
+        product = np.cumprod(np.where(d < 0.0, -1.0, 1.0) * ~restart + restart)
+        at = np.flatnonzero(restart)
+        last = at[np.searchsorted(at, np.arange(q.shape[0]), side="right") - 1]
+        q *= (product * product[last])[:, None]
     return q

@@ -21,6 +21,7 @@ number of beams.
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 from mpi4py import MPI
@@ -226,8 +227,8 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
         x_nodes[beam_vertices[b][start:]] = c.position(s[start:])
     cells = np.vstack([np.column_stack([v[:-1], v[1:]]) for v in beam_vertices])
 
-    links = 1 + max([len([j for j in scene.joints if j.parent == b.name]) for b in scene.beams])
-    links = max(links, 2)
+    children = collections.Counter(j.parent for j in scene.joints)
+    links = max(1 + max(children[b.name] for b in scene.beams), 2)
     element = ufl.Mesh(basix.ufl.element("Lagrange", "interval", 1, shape=(3,)))
     partitioner = dolfinx.mesh.create_cell_partitioner(  # type: ignore[call-arg]
         dolfinx.mesh.GhostMode.shared_facet, links
@@ -361,16 +362,29 @@ class ReferenceFields:
         r0.name, q0.name = f"r0_{group.index}", f"q0_{group.index}"
         r0_values = r0.x.array.reshape(-1, 3)
         q0_values = q0.x.array.reshape(-1, 4)
-        for b in np.unique(beam):
+        order = np.argsort(beam, kind="stable")  # (each beam's nodes in increasing order)
+        bounds = np.searchsorted(beam[order], np.arange(len(beam_mesh.curves) + 1))
+        here = np.unique(beam)
+        node_frames, vertex_frames, vertex_of_node, vertex_starts = [], [], [], [0]
+        for b in here:
             curve = beam_mesh.curves[b]
-            nodes = np.flatnonzero(beam == b)
+            nodes = order[bounds[b] : bounds[b + 1]]
             r0_values[nodes] = curve.position(s[nodes])
-            # q and -q are one rotation: take the sign continuous from s = 0, through the
-            # vertices (the same on every rank), so that ghosts agree with their owners.
             s_vertex = beam_mesh.vertex_s[b]
-            q_vertex = frame_to_quaternion(curve.frame(s_vertex))
-            q = frame_to_quaternion(curve.frame(s[nodes]))
+            node_frames.append(curve.frame(s[nodes]))
+            vertex_frames.append(curve.frame(s_vertex))
             k = np.clip(np.searchsorted(s_vertex, s[nodes], side="right") - 1, 0, len(s_vertex) - 1)
+            vertex_of_node.append(vertex_starts[-1] + k)
+            vertex_starts.append(vertex_starts[-1] + len(s_vertex))
+        if len(here):
+            # q and -q are one rotation: take the sign continuous from s = 0, through the
+            # vertices (the same on every rank), so that ghosts agree with their owners. (All
+            # beams in one call, each aligned on its own.)
+            nodes = np.concatenate([order[bounds[b] : bounds[b + 1]] for b in here])
+            node_starts = np.cumsum([0] + [len(f) for f in node_frames[:-1]])
+            q = frame_to_quaternion(np.concatenate(node_frames), node_starts)
+            q_vertex = frame_to_quaternion(np.concatenate(vertex_frames), vertex_starts[:-1])
+            k = np.concatenate(vertex_of_node)
             q *= np.where(np.einsum("ij,ij->i", q, q_vertex[k]) < 0.0, -1.0, 1.0)[:, None]
             q0_values[nodes] = q
         return cls(r0, q0, s, beam)

@@ -795,6 +795,10 @@ class BeamProblem(ChainProblem):
             data = self._slot_functions(point_mesh, k, shapes)
             multipliers.append(data.pop("multipliers"))
             cell_of_vertex = self._slot_cells(k)
+            where = {  # (looked up once: a chain has thousands of joints)
+                key: (f.x.array, f.function_space.dofmap.bs, f.function_space.dofmap.list[:, 0])
+                for key, f in data.items()
+            }
             for site in bm.joints:
                 if site.slot != k or site.vertex < 0:
                     continue
@@ -809,10 +813,9 @@ class BeamProblem(ChainProblem):
                     "loads": self._joint_loads.get(site.joint, np.zeros(18)),
                 }
                 for key, value in values.items():
-                    f = data[key]
-                    bs = f.function_space.dofmap.bs
-                    dof = f.function_space.dofmap.list[cell, 0]
-                    f.x.array[dof * bs : (dof + 1) * bs] = np.ravel(value)
+                    array, bs, dofs = where[key]
+                    dof = dofs[cell]
+                    array[dof * bs : (dof + 1) * bs] = np.ravel(value)
             self._slot_data.append(data)
         return multipliers
 

@@ -185,6 +185,33 @@ def test_quaternion_matrix_round_trip() -> None:
     np.testing.assert_allclose(quaternion_to_matrix(q), mats, atol=2e-15)
 
 
+@pytest.mark.parametrize("n", [5, 63, 64, 300])
+def test_sign_alignment_of_many_sequences_at_once(n: int, monkeypatch) -> None:
+    """The vectorised sign rule negates the rows the row-at-a-time one does, rows whose
+    product with the previous one is exactly zero included, and the frames of several beams
+    in one call (``starts``) give each beam's quaternions as a call of its own, to the bit."""
+    import fenicsbeam.centreline as centreline_module
+
+    rng = np.random.default_rng(n)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    # row 1 is negated (its product with row 0 is -0.6), and row 2's product with it is
+    # exactly zero: the rule keeps row 2 as computed, not negated with row 1
+    q[0:3] = [[0, 1.0, 0, 0], [0.8, -0.6, 0, 0], [0, 0, 1.0, 0]]
+    mats = quaternion_to_matrix(q)
+    monkeypatch.setattr(centreline_module, "_ROW_AT_A_TIME", 10**9)
+    one_by_one = frame_to_quaternion(mats)
+    monkeypatch.setattr(centreline_module, "_ROW_AT_A_TIME", 0)
+    assert np.array_equal(frame_to_quaternion(mats), one_by_one)
+    starts = np.unique(np.concatenate([[0], rng.integers(1, n, size=3)]))
+    together = frame_to_quaternion(mats, starts)
+    monkeypatch.setattr(centreline_module, "_ROW_AT_A_TIME", 10**9)
+    for a, b in zip(starts, [*starts[1:], n], strict=True):
+        assert np.array_equal(together[a:b], frame_to_quaternion(mats[a:b]))
+    assert np.all(np.einsum("ij,ij->i", one_by_one[1:], one_by_one[:-1]) >= 0.0)
+    np.testing.assert_allclose(quaternion_to_matrix(together), mats, atol=2e-15)
+
+
 def test_quaternion_to_matrix_formula() -> None:
     # rotation by angle a about z: q = (cos a/2, 0, 0, sin a/2), any scale
     a = 0.7
