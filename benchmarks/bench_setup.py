@@ -2,7 +2,7 @@
 
 Run (warm JIT cache; about 10 s)::
 
-    .venv/bin/python benchmarks/bench_setup.py [--repeat 20]
+    .venv/bin/python benchmarks/bench_setup.py [--repeat 20] [--chain N ...]
 
 On small problems the warm set-up, not the solve, is most of the time to an answer (see
 ``bench_work_precision.py``). This times each phase of it, exclusive of the phases it calls
@@ -24,6 +24,7 @@ arc length: the exact tangent). Phases:
 * cache look-up: finding and loading the compiled modules;
 * DOLFINx forms: ``dolfinx.fem.Form`` objects (and the half-angle chain rule's);
 * SNES: the ``NonlinearProblem`` (matrix, vectors, KSP) and the solver's own callbacks;
+* block matrix: the Newton matrix of a chain (``assembly.create_matrix``, its pattern);
 * other: what is left (scales, tolerances, Python).
 
 A second table gives DOLFINx's own floor: the warm set-up of a bare ``NonlinearProblem`` of
@@ -59,6 +60,7 @@ PHASES = (
     "cache look-up",
     "DOLFINx forms",
     "SNES",
+    "block matrix",
     "other",
 )
 
@@ -121,11 +123,14 @@ def instrument(timer: PhaseTimer) -> None:
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")
     timer.wrap(dolfinx.fem.petsc.NonlinearProblem, "__init__", "SNES")
     timer.wrap(reduced.HalfAngleNewton, "__init__", "SNES")
+    timer.wrap(solver, "create_matrix", "block matrix")  # (imported by name there)
     timer.wrap(solver.Solver, "__init__", "other")
 
 
-def scenes() -> dict[str, Any]:
-    """The two cases as the work-precision benchmark makes them, and two 3D chains."""
+def scenes(chains: list[int]) -> dict[str, Any]:
+    """The two cases as the work-precision benchmark makes them, two 3D chains of the demos,
+    and ``bench_chain.py``'s chains of ``chains`` beams."""
+    from bench_chain import chain
     from bench_work_precision import scene
 
     import fenicsbeam
@@ -136,6 +141,7 @@ def scenes() -> dict[str, Any]:
         "45° bend, 3D, P3 x 8": scene("bend45", 3, 8),
         "report chain, 3D": fenicsbeam.load_scene(meshes / "report_chain.toml"),
         "Lee's frame, 3D": fenicsbeam.load_scene(meshes / "lee_frame.toml"),
+        **{f"chain of {n} beams": chain(n) for n in chains},
     }
 
 
@@ -201,13 +207,17 @@ def dolfinx_floor(repeat: int) -> tuple[float, float]:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=20, help="set-ups per case (20)")
+    parser.add_argument(
+        "--chain", type=int, action="append", default=[], metavar="N",
+        help="also bench_chain.py's chain of N beams (repeatable)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     import fenicsbeam  # noqa: F401  (dolfinx_solver before dolfinx)
 
     timer = PhaseTimer()
     instrument(timer)
     results = {}
-    for title, s in scenes().items():
+    for title, s in scenes(args.chain).items():
         s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, steps=2))
         results[title] = measure(s, timer, args.repeat)
     headers = ["phase", *(f"{t} ({results[t][2]} unknowns), ms" for t in results)]
