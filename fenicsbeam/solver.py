@@ -544,7 +544,8 @@ def _newton_matrix(J: Any, A: PETSc.Mat | None) -> Iterator[None]:
     the 1000-beam chain (``benchmarks/bench_chain.py``) 2.9 instead of 4.1 million entries;
     a Newton matrix then took 58 ms instead of 124 ms, and MUMPS' LU factorisation 100
     instead of 184 MFlop, 107 ms instead of 175 ms (measured before LDL^T became the
-    chain's). Handed over here, DOLFINx's own matrix is never made (0.13 s and 50 MB there).
+    chain's). Handed over here, DOLFINx's own matrix is never made: 0.13 s there, and the
+    serial peak memory fell from 317-325 to 301 MB.
     """
     if A is None:
         yield
