@@ -293,13 +293,13 @@ def _touched(
     """The dense blocks an integral touches, grouped by the sides present at its entities.
 
     Args:
-        rows: the cells' unrolled dofs of the test space.
+        rows: the cells' nodes of the test space (``_node_dofs``).
         cols: the same of the trial space.
         at0: each entity's cell of the test space's mesh on each side (-1: not there).
         at1: the same for the trial space.
 
     Returns:
-        Pairs of arrays (entities, row dofs) and (entities, column dofs).
+        Pairs of arrays (entities, row nodes) and (entities, column nodes).
     """
     weights = 1 << np.arange(at0.shape[1])
     present0, present1 = at0 >= 0, at1 >= 0

@@ -1005,8 +1005,6 @@ def frame_to_quaternion(
         w = 2.0 * np.sqrt(np.maximum(1.0 + 2.0 * diag[m, 2] - tr[m], 0.0))  # 4 q3
         q[m] = np.column_stack([d21[m] / w, s13[m] / w, s23[m] / w, 0.25 * w])
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    first = np.zeros(1, dtype=np.intp) if starts is None else np.asarray(starts, dtype=np.intp)
-    first = first[first < q.shape[0]]
     if starts is None and q.shape[0] < _ROW_AT_A_TIME:  # (fewer numpy calls)
         if q.shape[0] and q[0, 0] < 0.0:
             q[0] = -q[0]
@@ -1014,6 +1012,8 @@ def frame_to_quaternion(
             if np.dot(q[i], q[i - 1]) < 0.0:
                 q[i] = -q[i]
         return q
+    first = np.zeros(1, dtype=np.intp) if starts is None else np.asarray(starts, dtype=np.intp)
+    first = first[first < q.shape[0]]
     q[first] *= np.where(q[first, 0] < 0.0, -1.0, 1.0)[:, None]
     # Row i is negated when its product with row i - 1, as that one was left, is negative.
     # With d_i = q_i . q_{i-1} of the rows as computed, the sign of row i is that of row

@@ -365,10 +365,11 @@ class ReferenceFields:
         order = np.argsort(beam, kind="stable")  # (each beam's nodes in increasing order)
         bounds = np.searchsorted(beam[order], np.arange(len(beam_mesh.curves) + 1))
         here = np.unique(beam)
-        node_frames, vertex_frames, vertex_of_node, vertex_starts = [], [], [], [0]
+        node_lists, node_frames, vertex_frames, vertex_of_node, vertex_starts = [], [], [], [], [0]
         for b in here:
             curve = beam_mesh.curves[b]
             nodes = order[bounds[b] : bounds[b + 1]]
+            node_lists.append(nodes)
             r0_values[nodes] = curve.position(s[nodes])
             s_vertex = beam_mesh.vertex_s[b]
             node_frames.append(curve.frame(s[nodes]))
@@ -380,8 +381,8 @@ class ReferenceFields:
             # q and -q are one rotation: take the sign continuous from s = 0, through the
             # vertices (the same on every rank), so that ghosts agree with their owners. (All
             # beams in one call, each aligned on its own.)
-            nodes = np.concatenate([order[bounds[b] : bounds[b + 1]] for b in here])
-            node_starts = np.cumsum([0] + [len(f) for f in node_frames[:-1]])
+            nodes = np.concatenate(node_lists)
+            node_starts = np.cumsum([0] + [len(n) for n in node_lists[:-1]])
             q = frame_to_quaternion(np.concatenate(node_frames), node_starts)
             q_vertex = frame_to_quaternion(np.concatenate(vertex_frames), vertex_starts[:-1])
             k = np.concatenate(vertex_of_node)
