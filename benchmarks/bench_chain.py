@@ -46,11 +46,13 @@ from common import (  # noqa: E402
 MPIEXEC = ROOT / ".venv" / "bin" / "mpiexec"
 
 
-def chain(n: int) -> Any:
+def chain(n: int, load: float = 1.0) -> Any:
     """N unit beams along x, 10 P1 elements each, revolute joints about z with springs.
 
-    Clamped at the first beam's start; the force (0, 2, 0.2) / N^2 at the last beam's end
-    bends the chain in and out of the hinges' plane by similar angles whatever N.
+    Clamped at the first beam's start; the force ``load`` (0, 2, 0.2) / N^2 at the last
+    beam's end bends the chain in and out of the hinges' plane by similar angles whatever N:
+    2e-3 rad at the tip for ``load`` = 1 (a tip deflection of 1.33 at 1000 beams), 45 degrees
+    for ``load`` = 500.
     """
     from fenicsbeam.scene import Beam, Joint, Load, Scene, Section, SolverOptions, Support
 
@@ -60,12 +62,18 @@ def chain(n: int) -> Any:
         Joint(f"j{i}", "revolute", f"b{i}", f"b{i + 1}", axis=(0, 0, 1.0), stiffness=1e3)
         for i in range(n - 1)
     )
-    load = Load(f"b{n - 1}", "end", force=(0, 2.0 / n**2, 0.2 / n**2))
-    return Scene(beams, (Support("b0", "start", "clamp"),), (load,), joints, SolverOptions(1, 2))
+    force = (0, 2.0 * load / n**2, 0.2 * load / n**2)
+    tip = Load(f"b{n - 1}", "end", force=force)
+    return Scene(beams, (Support("b0", "start", "clamp"),), (tip,), joints, SolverOptions(1, 2))
 
 
-def run(n: int, repeat: int) -> dict[str, Any]:
-    """Best of ``repeat`` set-ups and solves of the N-beam chain on COMM_WORLD (collective)."""
+def run(
+    n: int, repeat: int, load: float = 1.0, options: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """Best of ``repeat`` set-ups and solves of the N-beam chain on COMM_WORLD (collective).
+
+    ``load`` scales the tip force (:func:`chain`); ``options`` override PETSc's.
+    """
     import gc
 
     from mpi4py import MPI
@@ -76,14 +84,14 @@ def run(n: int, repeat: int) -> dict[str, Any]:
 
     comm = MPI.COMM_WORLD
     start_petsc_log()
-    scene = chain(n)
+    scene = chain(n, load)
     rss_start = peak_rss_mb()
     runs = []
     for _ in range(repeat):
         comm.Barrier()
         t0 = time.perf_counter()
         problem = BeamProblem(scene, comm)
-        solver = Solver(problem)
+        solver = Solver(problem, petsc_options=options)
         comm.Barrier()
         t1 = time.perf_counter()
         before = event_snapshot()
@@ -225,11 +233,11 @@ def plot(results: list[dict[str, Any]]) -> Path:
     return path
 
 
-def inline(sizes: list[int], repeat: int) -> None:
+def inline(sizes: list[int], repeat: int, load: float, options: dict[str, str]) -> None:
     """Launched under mpiexec: run every size in this process, rank 0 prints."""
     from mpi4py import MPI
 
-    results = [run(n, repeat) for n in sizes]
+    results = [run(n, repeat, load, options) for n in sizes]
     if MPI.COMM_WORLD.rank == 0:
         print(markdown_table(HEADERS, [row(r) for r in results]))
 
@@ -240,10 +248,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1,2)")
     parser.add_argument("--repeat", type=int, default=3, help="best of this many runs (3)")
     parser.add_argument("--quick", action="store_true", help="10 and 100 beams, best of 1")
+    parser.add_argument("--load", type=float, default=1.0, help="tip force scale (1)")
+    parser.add_argument(
+        "--option", action="append", default=[], metavar="KEY=VALUE",
+        help="a PETSc option of the solver, without prefix (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    options = dict(o.split("=", 1) for o in args.option)
     if args.worker:
-        result = run(args.worker, args.repeat)
+        result = run(args.worker, args.repeat, args.load, options)
         from mpi4py import MPI
 
         if MPI.COMM_WORLD.rank == 0:
@@ -252,13 +266,14 @@ def main(argv: list[str] | None = None) -> None:
     sizes = args.sizes or ([10, 100] if args.quick else [10, 100, 1000])
     repeat = 1 if args.quick else args.repeat
     if int(os.environ.get("PMI_SIZE", "1")) > 1:  # under mpiexec: no subprocesses
-        inline(sizes, repeat)
+        inline(sizes, repeat, args.load, options)
         return
     t0 = time.perf_counter()
     results = []
     for ranks in [int(r) for r in args.ranks.split(",")]:
         for n in sizes:
             cmd = [sys.executable, __file__, "--worker", str(n), "--repeat", str(repeat)]
+            cmd += ["--load", str(args.load), *(f"--option={o}" for o in args.option)]
             if ranks > 1:
                 cmd = [str(MPIEXEC), "-n", str(ranks), *cmd]
             t1 = time.perf_counter()

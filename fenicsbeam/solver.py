@@ -181,6 +181,8 @@ class Solver:
             **_lu_options(self.linear_solver, self.symmetric, comm.size > 1),
         }
         options.update(petsc_options or {})
+        #: MUMPS' ordering (ICNTL(7)): 5 (METIS) until a failed Newton solve turns it to 0 (AMD)
+        self.ordering = int(options.get("mat_mumps_icntl_7", 7))
         self.prefix = f"fenicsbeam_{next(_counter)}_"
         # blocks: the matrix with the nonzeros the forms touch, not those DOLFINx 0.11 makes
         A = create_matrix(self.J, problem.entity_maps) if kind == "mpi" else None
@@ -294,6 +296,24 @@ class Solver:
         self.snes.setKSP(ksp)
         self.linear_solver = "mumps"
 
+    def use_amd(self) -> bool:
+        """Order MUMPS' factorisations by AMD from now on, if METIS ordered them (collective).
+
+        METIS' ordering is the parallel default: its elimination tree splits between the
+        ranks. On the nearly singular Newton systems of long floppy chains it keeps fewer
+        digits than AMD's, the serial default, and Newton can fail where AMD's converges:
+        ``bench_chain.py 1000 --load 500`` on 2 ranks failed its first step with METIS (25
+        iterations) and converged in 9 with AMD. A failed Newton solve is therefore redone
+        once with AMD (:meth:`_try`), which is then kept; it costs nothing where Newton
+        converges. Returns whether the ordering changed.
+        """
+        if self.linear_solver != "mumps" or self.ordering != 5:
+            return False
+        PETSc.Options().setValue(f"-{self.prefix}mat_mumps_icntl_7", 0)
+        self.snes.getKSP().getPC().reset()  # the next factorisation analyses afresh
+        self.ordering = 0
+        return True
+
     def _round_off_floor(self) -> float:
         """An estimate of the residual's round-off floor: eps x stiffness x sqrt(unknowns).
 
@@ -341,7 +361,9 @@ class Solver:
         """One Newton solve at ``load_factor`` from the current state.
 
         If PETSc's LU fails on the way (a zero pivot: no pivoting), the same solve is redone
-        from the same state with MUMPS, which is then kept.
+        from the same state with MUMPS, which is then kept. If Newton fails with MUMPS
+        ordered by METIS, it is redone once with AMD's ordering (:meth:`use_amd`); the
+        iterations returned count both attempts.
         """
         self.problem.set_load_factor(load_factor)
         self.problem.predictor.restart()
@@ -361,6 +383,11 @@ class Solver:
             self.use_mumps()
             state.set(start)
             return self._try(load_factor)
+        if reason <= 0 and self.use_amd():
+            its = self.snes.getIterationNumber()
+            state.set(start)
+            ok, more, residual, why = self._try(load_factor)
+            return ok, its + more, residual, why
         residual = self.snes.getFunctionNorm()
         return (
             reason > 0,

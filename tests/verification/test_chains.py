@@ -145,3 +145,66 @@ def test_parallel_equals_serial_with_joints_on_partition_boundaries():
         local = {s.vertex for s in bm.joints if s.vertex >= 0}
         shared = sum(1 for v in local if v >= bm.mesh.topology.index_map(0).size_local)
         assert comm.allreduce(shared, op=MPI.SUM) > 0 and ghosts > 0
+
+
+def _floppy_chain(n: int = 6) -> Scene:
+    """A clamped chain of ``n`` links with spring hinges and a tip force (symmetric: LDL^T)."""
+    beams = tuple(Beam(f"b{i}", 4, (i, 0, 0), SECTION, end=(i + 1, 0, 0)) for i in range(n))
+    joints = tuple(
+        Joint(f"j{i}", "revolute", f"b{i}", f"b{i + 1}", axis=(0, 0, 1.0), stiffness=1.0)
+        for i in range(n - 1)
+    )
+    loads = (Load(f"b{n - 1}", "end", force=(0.0, 0.05, 0.005)),)
+    return Scene(beams, (Support("b0", "start", "clamp"),), loads, joints, SolverOptions(1, 2))
+
+
+def _failing_first_attempt(solver):
+    """Make the solver's first Newton solve fail at its second iteration; the orderings
+    (MUMPS' ICNTL(7)) each solve started with are listed in the returned list."""
+    from petsc4py import PETSc
+
+    test = solver.convergence_test()
+    orderings: list[int] = []
+
+    def converged(snes, it, norms):
+        if it == 0:
+            orderings.append(solver.ordering)
+        if len(orderings) == 1 and it == 2:
+            return PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+        return test(snes, it, norms)
+
+    solver.snes.setConvergenceTest(converged)
+    return orderings
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ordering", [5, 0])
+def test_failed_newton_with_metis_is_redone_with_amd(ordering):
+    """A Newton solve that fails with METIS' ordering is redone once with AMD's, which is
+    kept, without a step cut and with the same answer; with AMD's a failure cuts the step."""
+    from fenicsbeam.problem import BeamProblem
+    from fenicsbeam.solver import Solver
+
+    comm = MPI.COMM_WORLD
+    scene = _floppy_chain()
+    clean = Solver(BeamProblem(scene, comm), petsc_options={"mat_mumps_icntl_7": ordering})
+    assert clean.symmetric and clean.ordering == ordering
+    reference = clean.solve()
+    assert reference.converged and reference.failed_iterations == 0, reference.message
+    solver = Solver(BeamProblem(scene, comm), petsc_options={"mat_mumps_icntl_7": ordering})
+    orderings = _failing_first_attempt(solver)
+    report = solver.solve()
+    assert report.converged, report.message
+    factor = solver.snes.getKSP().getPC().getFactorMatrix()
+    if ordering == 5:
+        assert orderings[:2] == [5, 0] and solver.ordering == 0
+        assert factor.getMumpsIcntl(7) == 0
+        assert report.failed_iterations == 0  # no step cut
+        first, clean_first = report.steps[0].iterations, reference.steps[0].iterations
+        assert first == 2 + clean_first  # both attempts counted
+    else:
+        assert solver.ordering == 0 and factor.getMumpsIcntl(7) == 0
+        assert report.failed_iterations == 2  # the step was cut instead
+        assert len(report.steps) > len(reference.steps)
+    tip = solver.problem.end_state("b5", "end")[0]
+    assert np.linalg.norm(tip - clean.problem.end_state("b5", "end")[0]) < 1e-10
