@@ -3,6 +3,12 @@
 Run (about 3 min on a 2-core machine; ``--quick``: 10 and 100 beams, best of 1)::
 
     .venv/bin/python benchmarks/bench_chain.py [N ...] [--ranks 1,2] [--repeat 3] [--quick]
+        [--load 1] [--option KEY=VALUE ...]
+
+``--load`` scales the tip force (1: the tip turns by 2e-3 rad; 500: by 45 degrees),
+``--option`` sets a PETSc option of the solver (``mat_mumps_icntl_7=0``: AMD's ordering on 2
+ranks too). ``--worker N`` runs one chain in this process and prints its JSON (with
+``--option snes_monitor=``, the residual at every Newton iteration).
 
 Each (N, ranks) runs in its own process, serially or under ``.venv/bin/mpiexec -n 2``, best of
 ``--repeat`` set-ups and solves: set-up (mesh, spaces, forms from the warm JIT cache, SNES),
@@ -253,7 +259,7 @@ def main(argv: list[str] | None = None) -> None:
         "--option", action="append", default=[], metavar="KEY=VALUE",
         help="a PETSc option of the solver, without prefix (repeatable)",
     )  # fmt: skip
-    parser.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--worker", type=int, metavar="N", help="one N-beam chain here, JSON out")
     args = parser.parse_args(argv)
     options = dict(o.split("=", 1) for o in args.option)
     if args.worker:
