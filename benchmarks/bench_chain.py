@@ -11,10 +11,11 @@ ranks too). ``--worker N`` runs one chain in this process and prints its JSON (w
 ``--option snes_monitor=``, the residual at every Newton iteration).
 
 Each (N, ranks) runs in its own process, serially or under ``.venv/bin/mpiexec -n 2``, best of
-``--repeat`` set-ups and solves: set-up (mesh, spaces, forms from the warm JIT cache, SNES),
-solve, Newton iterations, time per iteration and inside it (PETSc events, slowest rank)
-residual and Jacobian assembly, LU factorisation and triangular solves, the Newton matrix's
-stored entries and MUMPS' factorisation flops (RINFOG(1)), and the peak memory of each rank.
+``--repeat`` set-ups and solves: set-up (``discretise``, as ``solve`` does: the planar check,
+mesh, spaces, forms from the warm JIT cache, SNES), solve, Newton iterations, time per
+iteration and inside it (PETSc events, slowest rank) residual and Jacobian assembly, LU
+factorisation and triangular solves, the Newton matrix's stored entries and MUMPS'
+factorisation flops (RINFOG(1)), and the peak memory of each rank.
 The growth exponents are the log-log slopes against N. Tables (markdown) go to stdout, the
 plot to ``output/benchmarks/chain.png``.
 
@@ -85,8 +86,7 @@ def run(
     from mpi4py import MPI
 
     import fenicsbeam  # noqa: F401
-    from fenicsbeam.problem import BeamProblem
-    from fenicsbeam.solver import Solver
+    from fenicsbeam.solver import Solver, discretise
 
     comm = MPI.COMM_WORLD
     start_petsc_log()
@@ -96,7 +96,7 @@ def run(
     for _ in range(repeat):
         comm.Barrier()
         t0 = time.perf_counter()
-        problem = BeamProblem(scene, comm)
+        problem = discretise(scene, comm)  # (as solve() does: the planar check included)
         solver = Solver(problem, petsc_options=options)
         comm.Barrier()
         t1 = time.perf_counter()

@@ -13,6 +13,7 @@ fastest: the planar elastica (P3 x 8, the "half-angle" problem) and the 3D 45-de
 (two groups and a revolute joint, ``"mip"``) and Lee's frame (two groups, two rigid joints,
 arc length: the exact tangent). Phases:
 
+* planar check: whether the scene is planar (``discretise``'s ``is_planar``) and its plane;
 * mesh: the parent mesh, groups, submeshes, joint sites (``create_beam_mesh``), chords;
 * reference fields: the interpolated reference geometry (``ReferenceFields.create``);
 * spaces and kinematics: spaces, unknowns and the UFL kinematics of each group;
@@ -51,6 +52,7 @@ sys.path.insert(0, str(HERE))
 from common import load_average, machine, markdown_table  # noqa: E402
 
 PHASES = (
+    "planar check",
     "mesh",
     "reference fields",
     "spaces and kinematics",
@@ -106,6 +108,7 @@ def instrument(timer: PhaseTimer) -> None:
     import fenicsbeam.reduced as reduced
     import fenicsbeam.solver as solver
 
+    timer.wrap(planar, "_find_plane", "planar check")  # (discretise's, and a planar problem's)
     for module in (problem, planar):  # (imported by name there)
         timer.wrap(module, "create_beam_mesh", "mesh")
         timer.wrap(module, "chord_fields", "mesh")

@@ -211,10 +211,14 @@ def _reasons(
 
 
 def _normal_of(vectors: list[FloatArray]) -> FloatArray | None:
-    """The direction least represented in ``vectors``, if they span more than a line."""
+    """The direction least represented in ``vectors``, if they span more than a line.
+
+    (The thin SVD of three or more vectors: the full one makes an n x n U, 1.6 s for the
+    8000 points of a 4000-beam chain.)
+    """
     if not vectors:
         return None
-    _, sv, vt = np.linalg.svd(np.array(vectors))
+    _, sv, vt = np.linalg.svd(np.array(vectors), full_matrices=len(vectors) < 3)
     return vt[2] if sv.size > 1 and sv[1] > PLANE_TOLERANCE * sv[0] else None
 
 

@@ -518,3 +518,20 @@ def test_half_angle_newton_matrix_is_the_derivative(name):
             scale = comm.allreduce(np.abs(np.where(on, fd, 0.0)).max(initial=0.0), op=max)
             err = np.abs(np.where(on, Jv.array - fd, 0.0)).max(initial=0.0)
             assert comm.allreduce(err, op=max) <= 1e-6 * scale + 1e-9, (kind, rows)
+
+
+@pytest.mark.parametrize("count", [2, 3, 8000])
+def test_normal_of_spanning_vectors(count):
+    """The least represented direction of vectors in a plane is its normal, from two
+    vectors (a full SVD) to the 8000 points of a long chain (the thin one)."""
+    from fenicsbeam.planar import _normal_of
+
+    rng = np.random.default_rng(7)
+    n = np.array([1.0, -2.0, 0.5]) / math.sqrt(5.25)
+    a = np.cross(n, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    c = rng.normal(size=(count, 2))
+    found = _normal_of(list(c[:, :1] * a + c[:, 1:] * b))
+    assert found is not None and abs(abs(float(found @ n)) - 1.0) < 1e-12
+    assert _normal_of([a, 2 * a]) is None  # one line: no plane
