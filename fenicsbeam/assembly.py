@@ -379,6 +379,15 @@ def block_lgmaps(
     return maps[0], maps[1]
 
 
+def _csr(
+    entries: npt.NDArray[np.int64], nrows: int, ncols: int
+) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+    """Row pointers and columns of sorted entries (row * ``ncols`` + column), ``nrows`` rows."""
+    starts = np.searchsorted(entries, np.arange(nrows + 1, dtype=np.int64) * ncols)
+    row = np.repeat(np.arange(nrows, dtype=np.int64), np.diff(starts))
+    return starts.astype(PETSc.IntType), (entries - row * ncols).astype(PETSc.IntType)
+
+
 def create_matrix(
     J: list[list[dolfinx.fem.Form | None]], maps: Sequence[dolfinx.mesh.EntityMap]
 ) -> PETSc.Mat | None:
@@ -397,10 +406,15 @@ def create_matrix(
     (``MAT_NEW_NONZERO_ALLOCATION_ERR``), so a form this pattern misses fails loudly.
 
     The pattern is made by pairs of nodes (every component of a node couples with every
-    component of the nodes it touches), sorted by merging, and set by PETSc's COO
-    preallocation with DOLFINx's local-to-global maps (:func:`block_lgmaps`): DOLFINx's own
-    matrix is not needed. On a chain of 4000 beams it takes 0.76 s (1.05 s from the entries
-    one by one, and DOLFINx's matrix, made first, took 0.61 s more).
+    component of the nodes it touches), sorted by merging, and set with DOLFINx's
+    local-to-global maps (:func:`block_lgmaps`): DOLFINx's own matrix is not needed. On one
+    rank the sorted entries are the rows as they are (CSR preallocation); on more, PETSc's
+    COO preallocation sends the ghost rows' entries to their owners. On a chain of 1000
+    beams it takes 105 ms serially (132 ms by COO) and 117 ms on 2 ranks; at 4000 beams
+    0.52-0.59 s (0.60-0.61 s by COO; 1.05 s from the entries one by one, and DOLFINx's
+    matrix, made first, took 0.61 s more). A CSR made on each rank from the entries in
+    global numbers, ghost rows sent to their owners, took 1.3 s on 2 ranks with
+    ``np.unique`` (which hashes) and 0.14 s with a sort: COO is faster there.
 
     Args:
         J: the compiled blocks (``None``: a zero block).
@@ -466,19 +480,21 @@ def create_matrix(
         free[held[held < owned]] = False
         diagonal = off0[i] + (bs * np.flatnonzero(free)[:, None] + np.arange(bs)).ravel()
         runs.append(diagonal.astype(np.int64) * (ncols + 1))
-    # a merge of sorted runs (timsort): the rows and columns in order, which PETSc's COO
-    # preallocation takes three times faster than the same entries unsorted
+    # a merge of sorted runs (timsort): the local rows and columns in order
     entries = np.sort(np.concatenate(runs), kind="stable")
     comm = forms[0][2].mesh.comm
     A: Any = PETSc.Mat().create(comm)
     A.setSizes((_owned(rows), _owned(cols)))
     A.setType(PETSc.Mat.Type.AIJ)
     A.setLGMap(*block_lgmaps(rows, cols))
-    A.setPreallocationCOOLocal(
-        (entries // ncols).astype(PETSc.IntType), (entries % ncols).astype(PETSc.IntType)
-    )
-    A.setValuesCOO(np.zeros(len(entries)), addv=_INSERT)
-    A.assemble()
+    if comm.size == 1:  # the local numbering is the global one: the entries are the pattern
+        A.setPreallocationCSR(_csr(entries, int(off0[-1]), ncols))
+    else:  # PETSc sends the ghost rows' entries to their owners
+        starts, columns = _csr(entries, int(off0[-1]), ncols)
+        row = np.repeat(np.arange(len(starts) - 1, dtype=starts.dtype), np.diff(starts))
+        A.setPreallocationCOOLocal(row, columns)
+        A.setValuesCOO(np.zeros(len(entries)), addv=_INSERT)
+        A.assemble()
     A.setOption(PETSc.Mat.Option.IGNORE_ZERO_ENTRIES, True)
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
     return A
