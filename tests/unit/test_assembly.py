@@ -235,3 +235,18 @@ def test_block_local_to_global_maps_are_dolfinx_s(name):
     for a, b in zip(ours, theirs, strict=True):
         assert np.array_equal(a.getIndices(), b.getIndices())
     assert np.array_equal(solver._nlp.A.getLGMap()[0].getIndices(), ours[0].getIndices())
+
+
+def test_csr_of_sorted_entries():
+    """``_csr`` gives each row's columns in order, empty rows (first and last too) included."""
+    from fenicsbeam.assembly import _csr
+
+    rng = np.random.default_rng(3)
+    nrows, ncols = 9, 6
+    dense = rng.random((nrows, ncols)) < 0.4
+    dense[[0, 4, nrows - 1]] = False
+    r, c = np.nonzero(dense)
+    starts, columns = _csr((r * ncols + c).astype(np.int64), nrows, ncols)
+    assert starts.tolist() == np.concatenate([[0], np.cumsum(dense.sum(axis=1))]).tolist()
+    for i in range(nrows):
+        assert columns[starts[i] : starts[i + 1]].tolist() == np.flatnonzero(dense[i]).tolist()
