@@ -21,6 +21,7 @@ Only numpy is used, so a centreline is built on every rank before any collective
 from __future__ import annotations
 
 import math
+import weakref
 import xml.etree.ElementTree as ET
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -911,11 +912,23 @@ def centreline(beam: Beam) -> Centreline:
             f"beam {beam.name!r}: exactly one of end, arc or mesh must be given, got "
             f"{given or 'none'}"
         )
-    if beam.end is not None:
-        return _straight(beam)
-    if beam.arc is not None:
-        return _arc(beam)
-    return _mesh_curve(beam)
+    if beam.mesh is not None:  # (not kept: the file may change)
+        return _mesh_curve(beam)
+    kept = _CURVES.get(id(beam))
+    if kept is not None and kept[0]() is beam:
+        return kept[1]
+    curve = _straight(beam) if beam.end is not None else _arc(beam)
+    for value in vars(curve).values():  # (shared from now on: read-only)
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    key = id(beam)
+    _CURVES[key] = (weakref.ref(beam, lambda _: _CURVES.pop(key, None)), curve)
+    return curve
+
+
+#: The straight and arc centrelines made, by the beam (alive) they were made of: the planar
+#: check and the mesh both need every beam's (21 ms at 1000 beams, 90 ms at 4000).
+_CURVES: dict[int, tuple[weakref.ref[Beam], Centreline]] = {}
 
 
 # --------------------------------------------------------------------------------------------

@@ -445,3 +445,28 @@ def test_no_dolfinx_needed() -> None:
 
     src = Path(mod.__file__).read_text()
     assert "import dolfinx" not in src and "from dolfinx" not in src
+
+
+def test_a_beam_s_centreline_is_made_once_and_read_only():
+    """The planar check and the mesh share a beam's centreline: made once per beam object,
+    its arrays read-only, forgotten with the beam; another beam object gets its own."""
+    import dataclasses
+    import gc
+
+    from fenicsbeam import centreline as module
+
+    b = beam(end=(1.0, 2.0, 0.0))
+    curve = centreline(b)
+    assert centreline(b) is curve
+    assert isinstance(curve, Straight) and not curve.frame0.flags.writeable
+    with pytest.raises(ValueError):
+        curve.start[0] = 5.0
+    other = dataclasses.replace(b, end=(2.0, 2.0, 0.0))
+    assert centreline(other) is not curve
+    assert np.allclose(centreline(other).position([0.0, math.sqrt(8.0)])[1], [2.0, 2.0, 0.0])
+    arc = beam(arc=Arc(radius=2.0, angle=90.0, direction=(1.0, 0.0, 0.0), axis=(0.0, 0.0, 1.0)))
+    assert centreline(arc) is centreline(arc)
+    key = id(b)
+    del b, curve
+    gc.collect()
+    assert key not in module._CURVES
