@@ -409,12 +409,13 @@ def create_matrix(
     component of the nodes it touches), sorted by merging, and set with DOLFINx's
     local-to-global maps (:func:`block_lgmaps`): DOLFINx's own matrix is not needed. On one
     rank the sorted entries are the rows as they are (CSR preallocation); on more, PETSc's
-    COO preallocation sends the ghost rows' entries to their owners. On a chain of 1000
-    beams it takes 105 ms serially (132 ms by COO) and 117 ms on 2 ranks; at 4000 beams
-    0.52-0.59 s (0.60-0.61 s by COO; 1.05 s from the entries one by one, and DOLFINx's
-    matrix, made first, took 0.61 s more). A CSR made on each rank from the entries in
-    global numbers, ghost rows sent to their owners, took 1.3 s on 2 ranks with
-    ``np.unique`` (which hashes) and 0.14 s with a sort: COO is faster there.
+    COO preallocation sends the ghost rows' entries to their owners. The "block matrix"
+    phase of ``bench_setup.py --chain 1000 --chain 4000``, serially: 108-138 ms at 1000
+    beams (174-177 ms by COO), 0.62-0.68 s at 4000 (0.63-0.76 s by COO; 1.05 s from the
+    entries one by one, and DOLFINx's matrix, made first, took 0.61 s more). On 2 ranks a
+    CSR made on each rank from the entries in global numbers, ghost rows sent to their
+    owners, took 1.3 s at 1000 beams with ``np.unique`` (which hashes) and 0.14 s with a
+    sort, against 0.12 s by COO: COO stays there.
 
     Args:
         J: the compiled blocks (``None``: a zero block).
