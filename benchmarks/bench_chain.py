@@ -16,7 +16,8 @@ mesh, spaces, forms from the warm JIT cache, SNES), solve, Newton iterations, ti
 iteration and inside it (PETSc events, slowest rank) residual and Jacobian assembly, LU
 factorisation and triangular solves, the Newton matrix's stored entries and MUMPS'
 factorisation flops (RINFOG(1)), and the peak memory of each rank.
-The growth exponents are the log-log slopes against N. Tables (markdown) go to stdout, the
+The growth exponents are the log-log slopes against N; the raw numbers, each run's tip
+position included, go to ``output/benchmarks/chain.json``. Tables (markdown) go to stdout, the
 plot to ``output/benchmarks/chain.png``.
 
 Launched under ``mpiexec`` itself (``mpiexec -n 2 .venv/bin/python benchmarks/bench_chain.py
@@ -113,6 +114,7 @@ def run(
             factor: Any = solver.snes.getKSP().getPC().getFactorMatrix()
             mflop = factor.getMumpsRinfog(1) / 1e6
             del factor  # (or it outlives the solver, and the next run's peak counts it)
+        tip = problem.end_state(f"b{n - 1}", "end")[0]  # (collective)
         unknowns = sum(
             f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
             for f in problem.unknowns
@@ -132,6 +134,7 @@ def run(
                 "unknowns": unknowns,
                 "stored": stored,
                 "mflop": mflop,
+                "tip": tip.tolist(),
             }
         )
         del problem, solver

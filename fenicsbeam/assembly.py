@@ -413,9 +413,8 @@ def create_matrix(
     phase of ``bench_setup.py --chain 1000 --chain 4000``, serially: 108-138 ms at 1000
     beams (174-177 ms by COO), 0.62-0.68 s at 4000 (0.63-0.76 s by COO; 1.05 s from the
     entries one by one, and DOLFINx's matrix, made first, took 0.61 s more). On 2 ranks a
-    CSR made on each rank from the entries in global numbers, ghost rows sent to their
-    owners, took 1.3 s at 1000 beams with ``np.unique`` (which hashes) and 0.14 s with a
-    sort, against 0.12 s by COO: COO stays there.
+    CSR made on each rank from the entries in global numbers, with the ghost rows sent to
+    their owners, was slower than PETSc's COO (tried, not kept).
 
     Args:
         J: the compiled blocks (``None``: a zero block).

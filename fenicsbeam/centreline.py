@@ -927,7 +927,8 @@ def centreline(beam: Beam) -> Centreline:
 
 
 #: The straight and arc centrelines made, by the beam (alive) they were made of: the planar
-#: check and the mesh both need every beam's (21 ms at 1000 beams, 90 ms at 4000).
+#: check and the mesh both need every beam's (``bench_setup.py --chain 1000``: the mesh
+#: phase 90-95 ms before, 60-69 ms since).
 _CURVES: dict[int, tuple[weakref.ref[Beam], Centreline]] = {}
 
 

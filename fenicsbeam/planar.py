@@ -213,8 +213,8 @@ def _reasons(
 def _normal_of(vectors: list[FloatArray]) -> FloatArray | None:
     """The direction least represented in ``vectors``, if they span more than a line.
 
-    (The thin SVD of three or more vectors: the full one makes an n x n U, 1.6 s for the
-    8000 points of a 4000-beam chain.)
+    (The thin SVD of three or more vectors: the full one makes an n x n U, and took a 4000-
+    beam chain's set-up from 2.3 to 3.2 s in ``bench_setup.py --chain 4000``.)
     """
     if not vectors:
         return None
