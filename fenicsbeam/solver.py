@@ -181,7 +181,8 @@ class Solver:
             **_lu_options(self.linear_solver, self.symmetric, comm.size > 1),
         }
         options.update(petsc_options or {})
-        #: MUMPS' ordering (ICNTL(7)): 5 (METIS) until a failed Newton solve turns it to 0 (AMD)
+        #: MUMPS' ordering (ICNTL(7)): 5 METIS (LDL^T on more than one rank), 0 AMD, 7 MUMPS'
+        #: choice (PETSc's LU, until it switches to MUMPS); a failed Newton solve turns 5 to 0
         self.ordering = int(options.get("mat_mumps_icntl_7", 7))
         self.prefix = f"fenicsbeam_{next(_counter)}_"
         # blocks: the matrix with the nonzeros the forms touch, not those DOLFINx 0.11 makes
