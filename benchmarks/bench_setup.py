@@ -33,7 +33,9 @@ the planar elastica's size (an interval of 8 cells, a P3 space of 3 components, 
 nonlinear form, a Dirichlet condition, SNES with LU) and the time of its Newton iteration,
 what any solver built on DOLFINx's forms and PETSc's SNES pays before its model's forms.
 
-Markdown tables go to stdout.
+With ``--world`` under ``.venv/bin/mpiexec -n 2`` the scenes are set up on both ranks
+together (``COMM_WORLD``), each phase timed on the slowest rank; without it every rank
+sets up its own serial copy. Markdown tables go to stdout (rank 0).
 """
 
 from __future__ import annotations
@@ -148,26 +150,35 @@ def scenes(chains: list[int]) -> dict[str, Any]:
     }
 
 
-def measure(s: Any, timer: PhaseTimer, repeat: int) -> tuple[dict[str, float], float, int]:
-    """Mean exclusive time per phase (ms), mean total (ms), unknowns."""
+def measure(
+    s: Any, timer: PhaseTimer, repeat: int, comm: Any = None
+) -> tuple[dict[str, float], float, int]:
+    """Mean exclusive time per phase (ms), mean total (ms), unknowns.
+
+    On ``comm`` (default ``COMM_SELF``; collective): each phase and the total are those of
+    the slowest rank.
+    """
     from mpi4py import MPI
 
     from fenicsbeam.solver import Solver, discretise
 
+    comm = MPI.COMM_SELF if comm is None else comm
     for _ in range(2):  # warm-ups: caches, first-use imports
-        Solver(discretise(s, MPI.COMM_SELF))
+        Solver(discretise(s, comm))
     timer.totals.clear()
     total = 0.0
     for _ in range(repeat):
+        comm.Barrier()
         t0 = time.perf_counter()
-        problem = discretise(s, MPI.COMM_SELF)
+        problem = discretise(s, comm)
         Solver(problem)
+        comm.Barrier()
         total += time.perf_counter() - t0
     unknowns = sum(
         f.function_space.dofmap.index_map.size_global * f.function_space.dofmap.bs
         for f in problem.unknowns
     )
-    phases = {p: 1e3 * timer.totals[p] / repeat for p in PHASES}
+    phases = {p: comm.allreduce(1e3 * timer.totals[p] / repeat, op=MPI.MAX) for p in PHASES}
     return phases, 1e3 * total / repeat, unknowns
 
 
@@ -214,15 +225,24 @@ def main(argv: list[str] | None = None) -> None:
         "--chain", type=int, action="append", default=[], metavar="N",
         help="also bench_chain.py's chain of N beams (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--world", action="store_true",
+        help="set up on COMM_WORLD (under mpiexec: the parallel set-up, slowest rank)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    from mpi4py import MPI
+
     import fenicsbeam  # noqa: F401  (dolfinx_solver before dolfinx)
 
+    comm = MPI.COMM_WORLD if args.world else MPI.COMM_SELF
     timer = PhaseTimer()
     instrument(timer)
     results = {}
     for title, s in scenes(args.chain).items():
         s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, steps=2))
-        results[title] = measure(s, timer, args.repeat)
+        results[title] = measure(s, timer, args.repeat, comm)
+    if MPI.COMM_WORLD.rank > 0:
+        return
     headers = ["phase", *(f"{t} ({results[t][2]} unknowns), ms" for t in results)]
     rows = [[p, *(f"{results[t][0][p]:.2f}" for t in results)] for p in PHASES]
     rows.append(["**total** (wall)", *(f"**{results[t][1]:.1f}**" for t in results)])

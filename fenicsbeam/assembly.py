@@ -388,6 +388,52 @@ def _csr(
     return starts.astype(PETSc.IntType), (entries - row * ncols).astype(PETSc.IntType)
 
 
+def _preallocate_rows(
+    A: Any, starts: npt.NDArray[np.int32], columns: npt.NDArray[np.int32],
+    lgmaps: tuple[PETSc.LGMap, PETSc.LGMap], comm: Any,
+) -> None:  # fmt: skip
+    """Preallocate ``A``'s owned rows for a local CSR and insert it (collective).
+
+    ``starts`` and ``columns`` are the local rows' pointers and local columns.
+
+    A row's counts in and out of the rank's columns come from the local entries; a ghost
+    row's entries are counted at its owner, in both parts (a bound: the pattern arrives with
+    the insertion, and the assembly squeezes the room left over).
+    """
+    rows_owned, cols_owned = A.getLocalSize()
+    cols_global = A.getSize()[1]
+    first_row = comm.exscan(rows_owned) or 0
+    first_col = comm.exscan(cols_owned) or 0
+    global_rows = lgmaps[0].getIndices().astype(np.int64)
+    global_cols = lgmaps[1].getIndices()
+    inside = (global_cols >= first_col) & (global_cols < first_col + cols_owned)
+    before = np.concatenate([[0], np.cumsum(inside[columns], dtype=np.int64)])
+    d = before[starts[1:]] - before[starts[:-1]]
+    count = np.diff(starts).astype(np.int64)
+    mine = (global_rows >= first_row) & (global_rows < first_row + rows_owned)
+    d_nnz, o_nnz = np.zeros(rows_owned, np.int64), np.zeros(rows_owned, np.int64)
+    d_nnz[global_rows[mine] - first_row] = d[mine]
+    o_nnz[global_rows[mine] - first_row] = (count - d)[mine]
+    ghosts = np.flatnonzero(~mine & (count > 0))
+    ends = np.array(comm.allgather(first_row + rows_owned), dtype=np.int64)
+    owner = np.searchsorted(ends, global_rows[ghosts], side="right")
+    order = np.argsort(owner, kind="stable")
+    send = np.stack([global_rows[ghosts][order], count[ghosts][order]], axis=1).ravel()
+    sizes = 2 * np.bincount(owner, minlength=comm.size)
+    got = np.array(comm.alltoall(sizes.tolist()), dtype=np.int64)
+    received = np.empty(int(got.sum()), dtype=np.int64)
+    comm.Alltoallv([send, sizes], [received, got])
+    row, more = received[0::2] - first_row, received[1::2]
+    np.add.at(d_nnz, row, more)
+    np.add.at(o_nnz, row, more)
+    np.minimum(d_nnz, cols_owned, out=d_nnz)
+    np.minimum(o_nnz, cols_global - cols_owned, out=o_nnz)
+    A.setPreallocationNNZ((d_nnz.astype(PETSc.IntType), o_nnz.astype(PETSc.IntType)))
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)  # (a miscount fails)
+    A.setValuesLocalCSR(starts, columns, np.zeros(len(columns)), addv=_ADD)
+    A.assemble()
+
+
 def create_matrix(
     J: list[list[dolfinx.fem.Form | None]], maps: Sequence[dolfinx.mesh.EntityMap]
 ) -> PETSc.Mat | None:
@@ -408,13 +454,14 @@ def create_matrix(
     The pattern is made by pairs of nodes (every component of a node couples with every
     component of the nodes it touches), sorted by merging, and set with DOLFINx's
     local-to-global maps (:func:`block_lgmaps`): DOLFINx's own matrix is not needed. On one
-    rank the sorted entries are the rows as they are (CSR preallocation); on more, PETSc's
-    COO preallocation sends the ghost rows' entries to their owners. The "block matrix"
-    phase of ``bench_setup.py --chain 1000 --chain 4000``, serially: 108-138 ms at 1000
-    beams (174-177 ms by COO), 0.62-0.68 s at 4000 (0.63-0.76 s by COO; 1.05 s from the
-    entries one by one, and DOLFINx's matrix, made first, took 0.61 s more). On 2 ranks a
-    CSR made on each rank from the entries in global numbers, with the ghost rows sent to
-    their owners, was slower than PETSc's COO (tried, not kept).
+    rank the sorted entries are the rows as they are (CSR preallocation). On more, each
+    owned row is preallocated from its counts (:func:`_preallocate_rows`) and the local CSR
+    inserted, its ghost rows' entries going to their owners. The "block matrix" phase of
+    ``bench_setup.py --chain 1000 --chain 4000``, serially: 108-138 ms at 1000 beams
+    (174-177 ms by PETSc's COO preallocation), 0.62-0.68 s at 4000 (0.63-0.76 s by COO;
+    1.05 s from the entries one by one, and DOLFINx's matrix, made first, took 0.61 s more).
+    On 2 ranks PETSc's COO was slower than the serial CSR, and a CSR made on each rank in
+    global numbers (the ghost rows' entries sent first) slower still.
 
     Args:
         J: the compiled blocks (``None``: a zero block).
@@ -486,15 +533,12 @@ def create_matrix(
     A: Any = PETSc.Mat().create(comm)
     A.setSizes((_owned(rows), _owned(cols)))
     A.setType(PETSc.Mat.Type.AIJ)
-    A.setLGMap(*block_lgmaps(rows, cols))
+    lgmaps = block_lgmaps(rows, cols)
+    A.setLGMap(*lgmaps)
     if comm.size == 1:  # the local numbering is the global one: the entries are the pattern
         A.setPreallocationCSR(_csr(entries, int(off0[-1]), ncols))
-    else:  # PETSc sends the ghost rows' entries to their owners
-        starts, columns = _csr(entries, int(off0[-1]), ncols)
-        row = np.repeat(np.arange(len(starts) - 1, dtype=starts.dtype), np.diff(starts))
-        A.setPreallocationCOOLocal(row, columns)
-        A.setValuesCOO(np.zeros(len(entries)), addv=_INSERT)
-        A.assemble()
+    else:  # (the ghost rows' entries go to their owners with the insertion)
+        _preallocate_rows(A, *_csr(entries, int(off0[-1]), ncols), lgmaps, comm)
     A.setOption(PETSc.Mat.Option.IGNORE_ZERO_ENTRIES, True)
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
     return A
