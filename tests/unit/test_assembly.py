@@ -250,3 +250,19 @@ def test_csr_of_sorted_entries():
     assert starts.tolist() == np.concatenate([[0], np.cumsum(dense.sum(axis=1))]).tolist()
     for i in range(nrows):
         assert columns[starts[i] : starts[i + 1]].tolist() == np.flatnonzero(dense[i]).tolist()
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["report_chain", "odd_joints", "12-beam chain"])
+def test_the_pattern_does_not_depend_on_the_partition(name):
+    """The Newton matrix stores as many entries on all ranks together as on one: the ranks'
+    preallocation (rows counted at their owners, ghost rows' entries sent there) makes the
+    serial pattern, no entry more or less."""
+    scene = _chain(12) if name == "12-beam chain" else SCENES[name]()
+    stored = []
+    for comm in (MPI.COMM_WORLD, MPI.COMM_SELF):
+        solver = Solver(BeamProblem(scene, comm))  # (it owns the matrix: keep it)
+        info = solver._nlp.A.getInfo(PETSc.Mat.InfoType.LOCAL)
+        assert info["nz_used"] > 0
+        stored.append(comm.allreduce(int(info["nz_used"])))
+    assert stored[0] == stored[1]
