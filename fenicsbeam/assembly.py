@@ -535,10 +535,11 @@ def create_matrix(
     A.setType(PETSc.Mat.Type.AIJ)
     lgmaps = block_lgmaps(rows, cols)
     A.setLGMap(*lgmaps)
+    csr = _csr(entries, int(off0[-1]), ncols)
     if comm.size == 1:  # the local numbering is the global one: the entries are the pattern
-        A.setPreallocationCSR(_csr(entries, int(off0[-1]), ncols))
+        A.setPreallocationCSR(csr)
     else:  # (the ghost rows' entries go to their owners with the insertion)
-        _preallocate_rows(A, *_csr(entries, int(off0[-1]), ncols), lgmaps, comm)
+        _preallocate_rows(A, *csr, lgmaps, comm)
     A.setOption(PETSc.Mat.Option.IGNORE_ZERO_ENTRIES, True)
     A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
     return A
