@@ -94,7 +94,7 @@ from fenicsbeam.problem import (
     sum_forms,
 )
 from fenicsbeam.reduced import HalfAnglePredictor, half_angle_nodes
-from fenicsbeam.scene import Joint, Scene, SceneError, check_scene
+from fenicsbeam.scene import Joint, Load, Scene, SceneError, check_scene
 
 __all__ = ["PLANE_TOLERANCE", "PlanarGroup", "PlanarProblem", "Plane", "is_planar", "plane_of"]
 
@@ -600,7 +600,7 @@ class PlanarProblem(ChainProblem):
     def _define_data(self) -> None:
         """Cellwise section data and loads in the plane; vertex-valued point loads."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
-        n, E = self.plane.normal, self.plane.in_plane
+        n = self.plane.normal
         beams = self.scene.beams
         nus = []
         for i, c in enumerate(bm.curves):
@@ -623,8 +623,6 @@ class PlanarProblem(ChainProblem):
         self.f = dolfinx.fem.Function(DG0_2, name="force_per_length")
         cellwise(self.C, C[bm.cell_beam])
         cellwise(self.nu, nu[bm.cell_beam])
-        f = np.array([b.force_per_length for b in beams], dtype=np.float64) @ E
-        cellwise(self.f, f[bm.cell_beam])
 
         P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (2,)))
         P1 = dolfinx.fem.functionspace(msh, ("Lagrange", 1))
@@ -632,7 +630,46 @@ class PlanarProblem(ChainProblem):
         self.point_moment = dolfinx.fem.Function(P1, name="point_moment")
         self.pivot_stiffness = dolfinx.fem.Function(P1, name="pivot_stiffness")
         self._joint_end_map = self._joint_ends()
-        self._joint_loads: dict[int, FloatArray] = {}
+        self._terms = self.load_terms(self.scene)
+        self._assign_loads()
+        for s in self.scene.supports:
+            if s.kind == "pivot":
+                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+
+    def _terms_of(self, load: Load) -> set[str]:
+        if (load.beam, load.at) in self._joint_end_map:  # in the joint's integral
+            return {"joint loads"}
+        terms = {"force"} if any(load.force) else set()
+        return terms | ({"moment"} if any(load.moment) else set())  # dead = follower
+
+    def _check_loads(self, scene: Scene) -> None:
+        """Every load of ``scene`` in the problem's plane (a load case stays planar)."""
+        n = self.plane.normal
+        for j, b in enumerate(scene.beams):
+            if any(b.force_per_length) and not _orthogonal(b.force_per_length, n):
+                raise SceneError(
+                    f"{scene.locate('beam', j, 'force_per_length')}: [[beam]] {b.name!r}: "
+                    f"force_per_length is out of the problem's plane {n.tolist()}"
+                )
+        for i, load in enumerate(scene.loads):
+            where = f"{scene.locate('load', i)}: [[load]] #{i + 1} on {load.beam!r} {load.at}"
+            if any(load.force) and not _orthogonal(load.force, n):
+                raise SceneError(f"{where}: force is out of the problem's plane {n.tolist()}")
+            if any(load.moment) and not _parallel(load.moment, n):
+                raise SceneError(
+                    f"{where}: moment is not along the normal of the problem's plane {n.tolist()}"
+                )
+
+    def _load_functions(self) -> list[dolfinx.fem.Function]:
+        slots = [d["loads"] for d in getattr(self, "_slot_data", [])]
+        return [self.f, self.point_force, self.point_moment, *slots]
+
+    def _assign_loads(self) -> None:
+        """Distributed forces, point loads at free ends, and at joints (``_joint_loads``)."""
+        bm, n, E = self.beam_mesh, self.plane.normal, self.plane.in_plane
+        f = np.array([b.force_per_length for b in self.scene.beams], dtype=np.float64) @ E
+        cellwise(self.f, f[bm.cell_beam])
+        self._joint_loads = {}
         for load in self.scene.loads:
             force = np.asarray(load.force, dtype=np.float64) @ E
             moment = float(np.asarray(load.moment, dtype=np.float64) @ n)  # dead = follower
@@ -644,9 +681,6 @@ class PlanarProblem(ChainProblem):
                 continue
             self._at_vertex(self.point_force, load.beam, load.at, force)
             self._at_vertex(self.point_moment, load.beam, load.at, moment)
-        for s in self.scene.supports:
-            if s.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
 
     def _reference_half_angles(self, ref: ReferenceFields, degree: int) -> dolfinx.fem.Function:
         """(c0, s0) at the nodes with R(q0) = Rot(n, 2 atan2(s0, c0)) F_e1, interpolated as q0.
@@ -782,10 +816,9 @@ class PlanarProblem(ChainProblem):
     def _define_forms(self) -> None:
         """Energy (eq. 5, the loads, pivot springs, the joints) and the gauge."""
         scene, lf, jac, rot = self.scene, self.load_factor, self.jac, self._rot
-        free = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_end_map]
-        has_f = any(any(b.force_per_length) for b in scene.beams)
-        has_force = any(any(ld.force) for ld in free)
-        has_moment = any(any(ld.moment) for ld in free)
+        terms = self._terms  # (a load case may change their values, not these)
+        has_f, has_force = "force_per_length" in terms, "force" in terms
+        has_moment = "moment" in terms
         has_pivot = any(s.kind == "pivot" for s in scene.supports)
         energy: list[ufl.Form | None] = []
         gauge: list[ufl.Form | None] = []
@@ -817,7 +850,7 @@ class PlanarProblem(ChainProblem):
         """Constraints lambda . g, springs and joint-end loads, MODEL.md eqs. (12)-(37)."""
         lf, rot = self.load_factor, self._rot
         present = {name for pj in self._joints for name in pj.springs}
-        has_loads = bool(self._joint_loads)
+        has_loads = "joint loads" in self._terms
         total: list[ufl.Form | None] = []
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]

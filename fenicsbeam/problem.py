@@ -53,7 +53,7 @@ from fenicsbeam.geometry import (
     lagrange_element,
 )
 from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
-from fenicsbeam.scene import Scene, SceneError, check_scene
+from fenicsbeam.scene import Load, Scene, SceneError, check_load_case, check_scene
 
 __all__ = ["BeamGroup", "BeamProblem", "JointState", "StressPredictor"]
 
@@ -593,8 +593,128 @@ class ChainProblem:
         """Update the forms' unknowns after Newton's changed (nothing to do here)."""
 
     def set_load_factor(self, value: float) -> None:
-        """Scale every load by ``value`` (0: reference configuration, 1: full load)."""
-        self.load_factor.value = value  # type: ignore[assignment]
+        """Scale every load by ``value`` (0: reference configuration, 1: full load).
+
+        On a load path between two load cases (:meth:`start_load_path`) the loads are
+        ``(1 - value)`` times the first plus ``value`` times the second instead.
+        """
+        self.current_load_factor = value
+        if self._load_path is None:
+            self.load_factor.value = value  # type: ignore[assignment]
+            return
+        self.load_factor.value = 1.0  # type: ignore[assignment]
+        for f, (a, b) in zip(self._load_functions(), self._load_path, strict=True):
+            np.add(a, value * (b - a), out=f.x.array)
+
+    # -- load cases -------------------------------------------------------------------------
+
+    #: the load factor last set (:meth:`set_load_factor`)
+    current_load_factor: float = 0.0
+    #: per load function, its values at load factors 0 and 1 (:meth:`start_load_path`)
+    _load_path: list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]] | None = None
+    #: the load terms the forms were built with (:meth:`load_terms`)
+    _terms: frozenset[str]
+    _joint_end_map: dict[tuple[str, str], tuple[int, int]]
+    _joint_loads: dict[int, npt.NDArray[np.float64]]
+    _slot_data: list[dict[str, dolfinx.fem.Function]]
+
+    def _load_functions(self) -> list[dolfinx.fem.Function]:
+        """The data functions the loads are written in (subclasses)."""
+        raise NotImplementedError
+
+    def _terms_of(self, load: Load) -> set[str]:
+        """The load terms of the forms that ``load`` needs (subclasses)."""
+        raise NotImplementedError
+
+    def _assign_loads(self) -> None:
+        """Write the loads of :attr:`scene` into the load functions (subclasses)."""
+        raise NotImplementedError
+
+    def _check_loads(self, scene: Scene) -> None:
+        """Raise if a load of ``scene`` cannot be applied (the planar problem: off its plane)."""
+
+    def load_terms(self, scene: Scene) -> frozenset[str]:
+        """The load terms that the forms of ``scene`` need.
+
+        ``"force_per_length"``, ``"force"``, the moments, ``"joint loads"``...: the forms
+        have exactly these, so a load case (:meth:`update_loads`) may use any of them, at
+        any value, and no other.
+        """
+        terms = set()
+        if any(any(b.force_per_length) for b in scene.beams):
+            terms.add("force_per_length")
+        for load in scene.loads:
+            terms |= self._terms_of(load)
+        return frozenset(terms)
+
+    def update_loads(self, scene: Scene) -> None:
+        """Take the loads of ``scene``, a load case of this problem (nothing collective).
+
+        ``scene`` is :attr:`scene` with other point loads and distributed forces (and
+        solver options of :data:`fenicsbeam.scene.LOAD_CASE_OPTIONS`): the forms are not
+        rebuilt, their load data change. The load factor is left as it was, and a load
+        path started by :meth:`start_load_path` ends.
+
+        Raises:
+            SceneError: (a ValueError) naming what differs, or the load or beam that needs
+                a load term the forms lack (the problem's scene had no such load): make a
+                new problem for it.
+
+        """
+        check_load_case(self.scene, scene)
+        for i, b in enumerate(scene.beams):
+            if any(b.force_per_length) and "force_per_length" not in self._terms:
+                raise SceneError(
+                    f"{scene.locate('beam', i, 'force_per_length')}: [[beam]] {b.name!r}: "
+                    "force_per_length, but the problem's scene had no distributed force, so "
+                    "its forms have none: make a new problem for this load case"
+                )
+        for i, load in enumerate(scene.loads):
+            missing = sorted(self._terms_of(load) - self._terms)
+            if missing:
+                what = missing[0].removeprefix("joint ")
+                where = "a joint" if missing[0].startswith("joint") else "a free end"
+                what = "load" if what == "loads" else what
+                raise SceneError(
+                    f"{scene.locate('load', i)}: [[load]] #{i + 1} on {load.beam!r} {load.at}: "
+                    f"a {what} at {where}, but the problem's scene had none, so its forms "
+                    "have no such term: make a new problem for this load case"
+                )
+        self._check_loads(scene)
+        self.scene = scene
+        self._load_path = None
+        for f in self._load_functions():
+            f.x.array[:] = 0.0
+        self._assign_loads()
+        self._assign_joint_loads()
+        self.set_load_factor(self.current_load_factor)
+
+    def load_values(self) -> list[npt.NDArray[np.float64]]:
+        """Copies of the load functions' values at the current load factor."""
+        return [f.x.array * float(self.load_factor.value) for f in self._load_functions()]
+
+    def start_load_path(self, start: list[npt.NDArray[np.float64]]) -> None:
+        """A load path from the loads ``start`` (:meth:`load_values`) to :attr:`scene`'s.
+
+        Load factor 0 applies ``start``, 1 the scene's loads, every load linear in between.
+        It ends at the next :meth:`update_loads`.
+        """
+        self._load_path = None
+        self.set_load_factor(1.0)
+        self._load_path = [
+            (a, f.x.array.copy()) for f, a in zip(self._load_functions(), start, strict=True)
+        ]
+        self.set_load_factor(0.0)
+
+    def _assign_joint_loads(self) -> None:
+        """Write :attr:`_joint_loads` into the slots' ``loads`` data (zero elsewhere)."""
+        for site in self.beam_mesh.joints:
+            if site.vertex < 0:
+                continue
+            f = self._slot_data[site.slot]["loads"]
+            bs = f.function_space.dofmap.bs
+            dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
+            f.x.array[dof * bs : (dof + 1) * bs] = self._joint_loads.get(site.joint, 0.0)
 
     def add_energy(self, term: ufl.Form) -> None:
         """Add an energy term (a UFL form of the groups' ``u``, ``q``, ``r``) before solving."""
@@ -691,7 +811,6 @@ class BeamProblem(ChainProblem):
         self.B = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3, 3))), name="B")
         cellwise(self.C_N, np.array([b.section.force_stiffness() for b in beams])[bm.cell_beam])
         cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
-        cellwise(self.f, np.array([b.force_per_length for b in beams])[bm.cell_beam])
         bases = np.array([orthonormal_basis(pivot_axes.get(i)) for i in range(len(beams))])
         cellwise(self.B, bases[bm.cell_beam])
 
@@ -702,8 +821,32 @@ class BeamProblem(ChainProblem):
         self.pivot_stiffness = dolfinx.fem.Function(
             dolfinx.fem.functionspace(msh, ("Lagrange", 1)), name="pivot_stiffness"
         )
-        joint_ends = self._joint_end_map = self._joint_ends()
-        self._joint_loads: dict[int, npt.NDArray[np.float64]] = {}
+        self._joint_end_map = self._joint_ends()
+        self._terms = self.load_terms(self.scene)
+        self._assign_loads()
+        for s in self.scene.supports:
+            if s.kind == "pivot":
+                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+
+    def _terms_of(self, load: Load) -> set[str]:
+        at_joint = (load.beam, load.at) in self._joint_end_map  # in the joint's integral
+        terms = {"joint loads"} if at_joint else {"force"} if any(load.force) else set()
+        if any(load.moment):
+            terms.add(
+                f"joint {load.moment_type} moment" if at_joint else f"{load.moment_type} moment"
+            )
+        return terms
+
+    def _load_functions(self) -> list[dolfinx.fem.Function]:
+        slots = [d["loads"] for d in getattr(self, "_slot_data", [])]
+        return [self.f, self.point_force, self.dead_moment, self.follower_moment, *slots]
+
+    def _assign_loads(self) -> None:
+        """Distributed forces, point loads at free ends, and at joints (``_joint_loads``)."""
+        bm = self.beam_mesh
+        cellwise(self.f, np.array([b.force_per_length for b in self.scene.beams])[bm.cell_beam])
+        joint_ends = self._joint_end_map
+        self._joint_loads = {}
         for load in self.scene.loads:
             values = np.zeros(9)
             values[:3] = load.force
@@ -718,9 +861,6 @@ class BeamProblem(ChainProblem):
             self._at_vertex(self.point_force, load.beam, load.at, values[:3])
             self._at_vertex(self.dead_moment, load.beam, load.at, values[3:6])
             self._at_vertex(self.follower_moment, load.beam, load.at, values[6:9])
-        for s in self.scene.supports:
-            if s.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
 
     def _define_group(self, group: Group) -> BeamGroup:
         """Space, unknowns and kinematics of one group: MODEL.md eqs. (2)-(4) and (6)."""
@@ -826,11 +966,10 @@ class BeamProblem(ChainProblem):
         gauge: list[ufl.Form | None] = []
         work: list[list[ufl.Form | None]] = [[] for _ in self.groups]
 
-        has_f = any(any(b.force_per_length) for b in scene.beams)
-        free_loads = [ld for ld in scene.loads if (ld.beam, ld.at) not in self._joint_end_map]
-        has_force = any(any(ld.force) for ld in free_loads)
-        has_dead = any(ld.moment_type == "dead" and any(ld.moment) for ld in free_loads)
-        has_follower = any(ld.moment_type == "follower" and any(ld.moment) for ld in free_loads)
+        terms = self._terms  # (a load case may change their values, not these)
+        has_f = "force_per_length" in terms
+        has_force = "force" in terms
+        has_dead, has_follower = "dead moment" in terms, "follower moment" in terms
         has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
         self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
@@ -866,10 +1005,10 @@ class BeamProblem(ChainProblem):
         # every spring law of the kinds present, even at zero stiffness: the soft-joint
         # homotopy of the solver stiffens them temporarily without recompiling
         present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
-        has_loads = bool(self._joint_loads)
+        has_loads = "joint loads" in self._terms
         # the moments' work only where there are moments (it makes the matrix unsymmetric)
-        loads = np.array(list(self._joint_loads.values())).reshape(-1, 2, 9)
-        has_dead, has_follower = (bool(np.any(loads[:, :, k : k + 3])) for k in (3, 6))
+        has_dead = "joint dead moment" in self._terms
+        has_follower = "joint follower moment" in self._terms
         total: list[ufl.Form | None] = []
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]

@@ -29,6 +29,7 @@ __all__ = [
     "SolverOptions",
     "Support",
     "check_geometry",
+    "check_load_case",
     "check_scene",
     "load_scene",
     "parse_scene",
@@ -937,6 +938,90 @@ def check_scene(scene: Scene) -> None:
                 f"beam {s.beam!r} has pivots with different axes at both ends (not supported)",
                 "axis",
             )
+
+
+#: Solver options read at each solve, not at the set-up: another load case may change them.
+LOAD_CASE_OPTIONS = ("steps", "max_iterations", "max_cuts", "rtol", "stol", "max_steps")
+
+
+def check_load_case(old: Scene, new: Scene) -> None:
+    """Check that ``new`` is ``old`` with other loads: a load case of the same problem.
+
+    ``new`` may differ from ``old`` in its point loads (any number, at any beam end), the
+    beams' ``force_per_length`` and the solver options of :data:`LOAD_CASE_OPTIONS`; the
+    geometry, sections, supports, joints and the discretisation are ``old``'s. Which load
+    terms the problem's forms have is checked by the problem (``update_loads``). Pure data,
+    nothing collective.
+
+    Raises:
+        SceneError: naming the beam, support, joint, option or load at fault.
+
+    """
+    if len(new.beams) != len(old.beams):
+        raise SceneError(
+            f"{new.source}: {len(new.beams)} beams, the problem has {len(old.beams)}: another "
+            "structure needs a new problem"
+        )
+    for i, (a, b) in enumerate(zip(old.beams, new.beams, strict=True)):
+        keys = _differences(replace(a, force_per_length=_ZERO), replace(b, force_per_length=_ZERO))
+        if keys:
+            _at(new, "beam", i, f"[[beam]] {b.name!r}").fail(
+                f"{_names(keys)} {_differ(keys)} from the problem's beam {a.name!r}: a load case "
+                "changes loads only (make a new problem for another structure)",
+                keys[0],
+            )
+    tables: tuple[tuple[str, Sequence[Any], Sequence[Any]], ...] = (
+        ("support", old.supports, new.supports),
+        ("joint", old.joints, new.joints),
+    )
+    for table, first, second in tables:
+        if len(first) != len(second):
+            raise SceneError(
+                f"{new.source}: {len(second)} [[{table}]] tables, the problem has "
+                f"{len(first)}: a load case changes loads only"
+            )
+        for i, (c, d) in enumerate(zip(first, second, strict=True)):
+            keys = _differences(c, d)
+            if keys:
+                _at(new, table, i, f"[[{table}]] #{i + 1}").fail(
+                    f"{_names(keys)} {_differ(keys)} from the problem's: a load case changes "
+                    "loads only",
+                    keys[0],
+                )
+    keys = [k for k in _differences(old.solver, new.solver) if k not in LOAD_CASE_OPTIONS]
+    if keys:
+        raise SceneError(
+            f"{new.source}: [solver] {_names(keys)} {_differ(keys)} from the problem's: only "
+            f"{_names(LOAD_CASE_OPTIONS)} may change between load cases"
+        )
+    beams = {b.name for b in new.beams}
+    for i, ld in enumerate(new.loads):
+        where = _at(new, "load", i, f"[[load]] #{i + 1}")
+        if ld.beam not in beams:
+            where.fail(f"no beam named {ld.beam!r}", "beam")
+        if ld.at not in _ENDS:
+            where.fail(f"'at' must be 'start' or 'end', got {ld.at!r}", "at")
+        if ld.moment_type not in _MOMENT_TYPES:
+            where.fail(f"moment_type must be 'dead' or 'follower', got {ld.moment_type!r}")
+        for key in ("force", "moment"):
+            value = getattr(ld, key)
+            if len(value) != 3 or not all(math.isfinite(float(c)) for c in value):
+                where.fail(f"{key} must be 3 finite numbers, got {value!r}", key)
+    for i, b in enumerate(new.beams):
+        value = b.force_per_length
+        if len(value) != 3 or not all(math.isfinite(float(c)) for c in value):
+            _at(new, "beam", i, f"[[beam]] {b.name!r}").fail(
+                f"force_per_length must be 3 finite numbers, got {value!r}", "force_per_length"
+            )
+
+
+def _differ(keys: Sequence[str]) -> str:
+    return "differs" if len(keys) == 1 else "differ"
+
+
+def _differences(a: Any, b: Any) -> list[str]:
+    """The fields of two dataclasses of one type whose values differ."""
+    return [f for f in a.__dataclass_fields__ if getattr(a, f) != getattr(b, f)]
 
 
 def check_geometry(scene: Scene) -> None:

@@ -472,6 +472,61 @@ class Solver:
         report.timings["solve"] = time.perf_counter() - t0
         return report
 
+    def resolve(
+        self,
+        scene: Scene,
+        *,
+        start: Literal["reference", "current"] = "reference",
+        on_step: Callable[[LoadStep], None] | None = None,
+    ) -> SolveReport:
+        """Solve another load case of the same problem: no new set-up, nothing compiled.
+
+        ``scene`` is the problem's scene with other loads (point loads, distributed forces;
+        see :func:`fenicsbeam.scene.check_load_case`): :meth:`BeamProblem.update_loads` checks
+        that, before any collective call. The tolerances are a fresh solve's.
+
+        Args:
+            scene: the load case.
+            start: ``"reference"``: from the reference configuration in the scene's load
+                steps, as a fresh :func:`solve` would (its answer to round-off);
+                ``"current"``: from the current state and its loads, every load moving
+                linearly to the new one as the load factor goes from 0 to 1 (continuation:
+                quasi-static paths, load sweeps; fewer iterations, and the branch of the
+                current state where there are several).
+            on_step: called after each converged step.
+
+        Returns:
+            The report (``timings["setup"]`` is this update's); on failure the unknowns
+            hold the last converged step, whose loads are at its load factor.
+
+        Raises:
+            SceneError: (a ValueError) if ``scene`` is not a load case of the problem.
+
+        """
+        if start not in ("reference", "current"):
+            raise ValueError(f"start must be 'reference' or 'current', got {start!r}")
+        t0 = time.perf_counter()
+        problem = self.problem
+        before = problem.load_values() if start == "current" else None
+        problem.update_loads(scene)  # (checks first)
+        state = _State(problem)
+        current = state.get()
+        state.set(np.concatenate(problem.reference_unknowns()))
+        self.force_scale = self._force_scale()  # the tolerance of a fresh solve
+        test: Any = self.convergence_test()
+        self.snes.setConvergenceTest(test)
+        if before is None:
+            for joint in list(problem.stops):  # the reference touches no end stop
+                problem.set_stop(joint, None)
+        else:
+            state.set(current)
+            problem.start_load_path(before)
+        problem.set_load_factor(0.0)
+        setup = time.perf_counter() - t0
+        report = self.solve(on_step)
+        report.timings.update(compile=0.0, setup=setup)
+        return report
+
     def _load_path(self, report: SolveReport, on_step: Callable[[LoadStep], None] | None) -> None:
         """Load control: the increments of :meth:`solve`."""
         opts = self.problem.scene.solver

@@ -246,7 +246,7 @@ def free_motions(solver: Solver) -> list[str]:
 
     problem = solver.problem
     state = _State(problem)
-    saved, saved_factor = state.get(), float(problem.load_factor.value)
+    saved, saved_factor = state.get(), problem.current_load_factor
     nlp = solver._nlp
     x, A = nlp.x, nlp.A
     ksp: PETSc.KSP | None = None

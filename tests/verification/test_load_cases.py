@@ -1,0 +1,276 @@
+"""Load cases of one problem (``Solver.resolve``): other loads, no new set-up.
+
+From the reference configuration a load case is a fresh solve to round-off; continuation
+from the current state reaches the same equilibrium to the solver's tolerance. Against
+published and closed-form answers: the 45-degree bend (Simo & Vu-Quoc's load levels, this
+code's converged tips) and the roll-up circle. A scene that is not a load case of the
+problem is refused, naming what differs, before anything changes.
+"""
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cases import bend45, cantilever, isotropic
+from test_bend45 import CONVERGED
+
+import fenicsbeam
+from fenicsbeam.scene import SceneError
+from fenicsbeam.solver import Solver, discretise, solve
+
+MESHES = Path(__file__).resolve().parents[2] / "meshes"
+
+
+def scaled(scene, factor):
+    """``scene`` with every load and distributed force times ``factor``."""
+    loads = tuple(
+        dataclasses.replace(
+            ld,
+            force=tuple(factor * c for c in ld.force),
+            moment=tuple(factor * c for c in ld.moment),
+        )
+        for ld in scene.loads
+    )
+    beams = tuple(
+        dataclasses.replace(b, force_per_length=tuple(factor * c for c in b.force_per_length))
+        for b in scene.beams
+    )
+    return dataclasses.replace(scene, loads=loads, beams=beams)
+
+
+def tips(problem, scene):
+    return np.concatenate([problem.end_state(ld.beam, ld.at)[0] for ld in scene.loads])
+
+
+@pytest.mark.mpi
+def test_bend_load_levels_against_converged_tips():
+    """One problem solves the bend at 300, 450 and 600 (16 P2 elements: 3e-6 of the tip)."""
+    solver = Solver(discretise(bend45(P=600.0, elements=16)))
+    for start in ("reference", "current"):
+        for P in (300.0, 450.0, 600.0):
+            report = solver.resolve(bend45(P=P, elements=16), start=start)
+            assert report.converged, report.message
+            assert report.timings["compile"] == 0.0
+            tip = solver.problem.end_state("bend", "end")[0]
+            assert np.linalg.norm(tip - CONVERGED[P]) / np.linalg.norm(CONVERGED[P]) < 3e-6
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    "name", ["bend45", "report_chain", "three_link_arm", "prismatic_cylindrical", "long_chain"]
+)
+def test_load_case_is_a_fresh_solve(name):
+    """From the reference: a fresh solve's tips and iterations; continuation: its tips."""
+    scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
+    solver = Solver(discretise(scaled(scene, 0.5)))
+    first = solver.solve()
+    assert first.converged, first.message
+    for factor in (1.0, 0.8):
+        case = scaled(scene, factor)
+        problem, fresh = solve(case)
+        assert fresh.converged, fresh.message
+        expected = tips(problem, case)
+        size = np.abs(expected).max()
+
+        report = solver.resolve(case)
+        assert report.converged, report.message
+        assert report.newton_iterations == fresh.newton_iterations
+        assert np.abs(tips(solver.problem, case) - expected).max() < 1e-12 * size
+
+        solver.resolve(scaled(scene, 0.5))
+        report = solver.resolve(case, start="current")
+        assert report.converged, report.message
+        assert np.abs(tips(solver.problem, case) - expected).max() < 1e-9 * size
+        for joint in case.joints:  # the joints' constraints hold as in the fresh solve
+            ours, theirs = solver.problem.joint_state(joint.name), problem.joint_state(joint.name)
+            gaps = np.concatenate([ours.position_gap, ours.rotation_gap])
+            assert np.abs(gaps).max() < 1e-9 * max(size, 1.0)
+            assert np.allclose(ours.angle, theirs.angle, atol=1e-8)
+            assert np.allclose(ours.slide, theirs.slide, atol=1e-8 * size)
+
+
+@pytest.mark.mpi
+def test_rollup_by_continuation_closes_the_circle():
+    """M from pi EI/L (a half circle) to 2 pi EI/L by continuation: the tip at the clamp.
+
+    At every step the moment is pi (1 + t) EI/L, so the tip is on the arc of radius EI/M:
+    (sin M, 1 - cos M) / M for L = EI = 1.
+    """
+    half = cantilever(elements=16, degree=3, section=isotropic(), moment=(0.0, 0.0, math.pi))
+    solver = Solver(discretise(half))
+    assert solver.solve().converged
+    tip = solver.problem.end_state("beam", "end")[0]
+    assert np.allclose(tip, [0.0, 2 / math.pi, 0.0], atol=1e-8)
+    path = []
+
+    def on_step(step):
+        M = math.pi * (1 + step.load_factor)
+        exact = [math.sin(M) / M, (1 - math.cos(M)) / M, 0.0]
+        path.append(np.linalg.norm(solver.problem.end_state("beam", "end")[0] - exact))
+
+    report = solver.resolve(scaled(half, 2.0), start="current", on_step=on_step)
+    assert report.converged, report.message
+    assert len(path) == half.solver.steps and max(path) < 1e-7
+    tip, frame = solver.problem.end_state("beam", "end")
+    assert np.linalg.norm(tip) < 1e-7
+    assert np.allclose(frame, np.eye(3)[:, [1, 2, 0]], atol=1e-7)
+
+
+def test_distributed_force_and_free_end_moment_change():
+    """Distributed force and moment scaled: the same tip as a fresh solve of the case."""
+    base = cantilever(
+        elements=8, degree=2, section=isotropic(), force=(0.0, 0.5, 0.2), moment=(0, 0.3, 0.4)
+    )
+    beam = dataclasses.replace(base.beams[0], force_per_length=(0.0, 0.0, -1.0))
+    base = dataclasses.replace(base, beams=(beam,))
+    solver = Solver(discretise(base))
+    assert solver.solve().converged
+    case = dataclasses.replace(
+        scaled(base, 1.5), loads=(dataclasses.replace(base.loads[0], force=(0.0, 0.0, 0.0)),)
+    )
+    problem, fresh = solve(case)
+    report = solver.resolve(case)
+    assert report.converged and fresh.converged
+    ours, theirs = solver.problem.end_state("beam", "end"), problem.end_state("beam", "end")
+    assert np.allclose(ours[0], theirs[0], rtol=0, atol=1e-13)
+    assert np.allclose(ours[1], theirs[1], rtol=0, atol=1e-13)
+
+
+def test_not_a_load_case_is_refused_and_changes_nothing():
+    scene = bend45(P=300.0)
+    solver = Solver(discretise(scene))
+    assert solver.solve().converged
+    before = solver.problem.end_state("bend", "end")[0]
+    bad = {
+        "force_per_length": dataclasses.replace(
+            scene, beams=(dataclasses.replace(scene.beams[0], force_per_length=(0, 0, 1.0)),)
+        ),
+        "a dead moment at a free end": dataclasses.replace(
+            scene, loads=(dataclasses.replace(scene.loads[0], moment=(1.0, 0, 0)),)
+        ),
+        "section": dataclasses.replace(
+            scene,
+            beams=(
+                dataclasses.replace(
+                    scene.beams[0],
+                    section=dataclasses.replace(scene.beams[0].section, EA=2e7),
+                ),
+            ),
+        ),
+        "elements": dataclasses.replace(
+            scene, beams=(dataclasses.replace(scene.beams[0], elements=9),)
+        ),
+        "degree": dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, degree=3)),
+        "no beam named 'nowhere'": dataclasses.replace(
+            scene, loads=(dataclasses.replace(scene.loads[0], beam="nowhere"),)
+        ),
+        "force must be 3 finite numbers": dataclasses.replace(
+            scene, loads=(dataclasses.replace(scene.loads[0], force=(0, 0, math.nan)),)
+        ),
+    }
+    for words, case in bad.items():
+        with pytest.raises(SceneError, match=words):
+            solver.resolve(case)
+    with pytest.raises(ValueError, match="start must be"):
+        solver.resolve(scene, start="middle")
+    assert np.array_equal(solver.problem.end_state("bend", "end")[0], before)
+    # options read at each solve may change
+    more_steps = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, steps=20))
+    report = solver.resolve(more_steps)
+    assert report.converged and len(report.steps) == 20
+
+
+def test_planar_problem_refuses_a_load_off_its_plane():
+    scene = fenicsbeam.load_scene(MESHES / "three_link_arm.toml")
+    problem = discretise(scene)
+    assert type(problem).__name__ == "PlanarProblem"
+    solver = Solver(problem)
+    load = scene.loads[0]
+    off = dataclasses.replace(scene, loads=(dataclasses.replace(load, force=(0, -20.0, 1.0)),))
+    with pytest.raises(SceneError, match=rf"on '{load.beam}' end: force is out of the problem's"):
+        solver.resolve(off)
+    twice = dataclasses.replace(scene, loads=(dataclasses.replace(load, force=(0, -40.0, 0)),))
+    assert solver.resolve(twice).converged
+
+
+def test_failed_load_case_keeps_the_last_converged_step():
+    """A continuation that fails after two steps stops with its reason; the state is the
+    equilibrium of the loads at its last converged load factor."""
+    scene = cantilever(elements=8, degree=2, section=isotropic(), force=(0.0, 1.0, 0.0))
+    solver = Solver(discretise(scene))
+    assert solver.solve().converged
+    case = dataclasses.replace(
+        scaled(scene, 5.0), solver=dataclasses.replace(scene.solver, steps=4, max_cuts=1)
+    )
+
+    def on_step(step):  # from the third step on, Newton may take one iteration only
+        if step.load_factor >= 0.5 - 1e-12:
+            solver.snes.setConvergenceTest(solver.convergence_test(max_iterations=1))
+
+    report = solver.resolve(case, start="current", on_step=on_step)
+    assert not report.converged and report.load_factor == 0.5
+    assert "Newton failed at load factor 0.625 (last converged 0.5)" in report.message
+    assert "after 1 step cuts: SNES DIVERGED_MAX_IT" in report.message
+    problem, fresh = solve(scaled(scene, 3.0))  # halfway from 1 to 5
+    assert fresh.converged
+    expected = problem.end_state("beam", "end")[0]
+    assert np.allclose(solver.problem.end_state("beam", "end")[0], expected, rtol=0, atol=1e-9)
+    # the next load case starts afresh, with the scene's convergence test
+    report = solver.resolve(scaled(scene, 5.0))
+    assert report.converged, report.message
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    "name, beam, load",
+    [
+        ("report_chain", "beam1", {"force": (0.0, 20.0, 5.0), "moment": (0.0, 0.0, 3.0)}),
+        ("three_link_arm", "fore", {"force": (0.0, -5.0, 0.0), "moment": (0.0, 0.0, 0.5)}),
+    ],
+)
+def test_loads_at_a_joint_change(name, beam, load):
+    """A load at a joint's vertex (in the joint's integral) takes its new value."""
+    scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
+    at_joint = fenicsbeam.scene.Load(beam, "end", **load)
+    base = dataclasses.replace(scene, loads=(*scene.loads, at_joint))
+    solver = Solver(discretise(base))
+    assert solver.solve().converged
+    case = dataclasses.replace(base, loads=(*scene.loads, scaled(base, -0.5).loads[-1]))
+    problem, fresh = solve(case)
+    assert fresh.converged, fresh.message
+    report = solver.resolve(case)
+    assert report.converged, report.message
+    for b in (beam, case.loads[0].beam):
+        ours, theirs = solver.problem.end_state(b, "end")[0], problem.end_state(b, "end")[0]
+        assert np.allclose(ours, theirs, rtol=0, atol=1e-12 * np.abs(theirs).max())
+    # and differs from the base case's (the joint load moved it)
+    assert not np.allclose(
+        problem.end_state(beam, "end")[0], solve(base)[0].end_state(beam, "end")[0]
+    )
+
+
+def test_load_case_check_names_the_table_at_fault():
+    """Pure data (scene.check_load_case): the joint, support, beam or option that differs."""
+    scene = fenicsbeam.load_scene(MESHES / "report_chain.toml")
+    joint = dataclasses.replace(scene.joints[0], stiffness=scene.joints[0].stiffness + 1.0)
+    cases = {
+        r"report_chain.toml:\d+: \[\[joint\]\] #1: 'stiffness' differs": dataclasses.replace(
+            scene, joints=(joint,)
+        ),
+        r"\[\[support\]\] #1: 'kind' differs": dataclasses.replace(
+            scene, supports=(dataclasses.replace(scene.supports[0], kind="pivot"),)
+        ),
+        r"\[\[beam\]\] 'beam2': 'start' differs": dataclasses.replace(
+            scene, beams=(scene.beams[0], dataclasses.replace(scene.beams[1], start=(0, 0, 1.0)))
+        ),
+        r"\[solver\] 'tangent' differs": dataclasses.replace(
+            scene, solver=dataclasses.replace(scene.solver, tangent="exact")
+        ),
+        "1 beams, the problem has 2": dataclasses.replace(scene, beams=scene.beams[:1]),
+    }
+    for words, case in cases.items():
+        with pytest.raises(SceneError, match=words):
+            fenicsbeam.scene.check_load_case(scene, case)
+    fenicsbeam.scene.check_load_case(scene, scaled(scene, 3.0))  # a load case
