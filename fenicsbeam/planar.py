@@ -601,27 +601,19 @@ class PlanarProblem(ChainProblem):
         """Cellwise section data and loads in the plane; vertex-valued point loads."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
         n = self.plane.normal
-        beams = self.scene.beams
         nus = []
         for i, c in enumerate(bm.curves):
             nu = _section_normal(self.scene, i, c, n)
             assert not isinstance(nu, str)  # plane_of checked it
             nus.append(nu)
-        nu = np.array(nus)
-        sec = [b.section for b in beams]
-        C = np.array(
-            [
-                (s.GA1 * v[1] ** 2 + s.GA2 * v[0] ** 2, s.EA, s.EI1 * v[0] ** 2 + s.EI2 * v[1] ** 2)
-                for s, v in zip(sec, nu, strict=True)
-            ]
-        )
+        nu = self._section_normals = np.array(nus)
         DG0 = dolfinx.fem.functionspace(msh, ("DG", 0, (3,)))
         DG0_2 = dolfinx.fem.functionspace(msh, ("DG", 0, (2,)))
         #: (GA_t, EA, EI_n): shear, axial and bending stiffness in the plane
         self.C = dolfinx.fem.Function(DG0, name="C_plane")
         self.nu = dolfinx.fem.Function(DG0_2, name="section_normal")
         self.f = dolfinx.fem.Function(DG0_2, name="force_per_length")
-        cellwise(self.C, C[bm.cell_beam])
+        self._assign_sections()
         cellwise(self.nu, nu[bm.cell_beam])
 
         P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (2,)))
@@ -635,6 +627,28 @@ class PlanarProblem(ChainProblem):
         for s in self.scene.supports:
             if s.kind == "pivot":
                 self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+
+    def _assign_sections(self) -> None:
+        sections = [b.section for b in self.scene.beams]
+        C = np.array(
+            [
+                (s.GA1 * v[1] ** 2 + s.GA2 * v[0] ** 2, s.EA, s.EI1 * v[0] ** 2 + s.EI2 * v[1] ** 2)
+                for s, v in zip(sections, self._section_normals, strict=True)
+            ]
+        )
+        cellwise(self.C, C[self.beam_mesh.cell_beam])
+
+    def _assign_springs(self) -> None:
+        self._joints = [_planar_joint(j, self.plane) for j in self.scene.joints]
+        for site in self.beam_mesh.joints:
+            if site.vertex < 0:
+                continue
+            springs = self._joints[site.joint].springs
+            f = self._slot_data[site.slot]["springs"]
+            dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
+            f.x.array[dof * len(_SPRINGS) : (dof + 1) * len(_SPRINGS)] = [
+                springs.get(name, 0.0) for name in _SPRINGS
+            ]
 
     def _terms_of(self, load: Load) -> set[str]:
         if (load.beam, load.at) in self._joint_end_map:  # in the joint's integral

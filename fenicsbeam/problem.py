@@ -53,7 +53,7 @@ from fenicsbeam.geometry import (
     lagrange_element,
 )
 from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
-from fenicsbeam.scene import Load, Scene, SceneError, check_load_case, check_scene
+from fenicsbeam.scene import Load, Scene, SceneError, check_case, check_scene
 
 __all__ = ["BeamGroup", "BeamProblem", "JointState", "StressPredictor"]
 
@@ -617,6 +617,7 @@ class ChainProblem:
     _joint_end_map: dict[tuple[str, str], tuple[int, int]]
     _joint_loads: dict[int, npt.NDArray[np.float64]]
     _slot_data: list[dict[str, dolfinx.fem.Function]]
+    pivot_stiffness: dolfinx.fem.Function
 
     def _load_functions(self) -> list[dolfinx.fem.Function]:
         """The data functions the loads are written in (subclasses)."""
@@ -630,6 +631,14 @@ class ChainProblem:
         """Write the loads of :attr:`scene` into the load functions (subclasses)."""
         raise NotImplementedError
 
+    def _assign_sections(self) -> None:
+        """Write the sections of :attr:`scene` into the stiffness data (subclasses)."""
+        raise NotImplementedError
+
+    def _assign_springs(self) -> None:
+        """Write the joints' spring stiffnesses of :attr:`scene` into the slots' data."""
+        raise NotImplementedError
+
     def _check_loads(self, scene: Scene) -> None:
         """Raise if a load of ``scene`` cannot be applied (the planar problem: off its plane)."""
 
@@ -637,7 +646,7 @@ class ChainProblem:
         """The load terms that the forms of ``scene`` need.
 
         ``"force_per_length"``, ``"force"``, the moments, ``"joint loads"``...: the forms
-        have exactly these, so a load case (:meth:`update_loads`) may use any of them, at
+        have exactly these, so a load case (:meth:`update`) may use any of them, at
         any value, and no other.
         """
         terms = set()
@@ -647,12 +656,12 @@ class ChainProblem:
             terms |= self._terms_of(load)
         return frozenset(terms)
 
-    def update_loads(self, scene: Scene) -> None:
-        """Take the loads of ``scene``, a load case of this problem (nothing collective).
+    def update(self, scene: Scene) -> None:
+        """Take the loads and stiffnesses of ``scene``, a case of this problem (not collective).
 
-        ``scene`` is :attr:`scene` with other point loads and distributed forces (and
-        solver options of :data:`fenicsbeam.scene.LOAD_CASE_OPTIONS`): the forms are not
-        rebuilt, their load data change. The load factor is left as it was, and a load
+        ``scene`` is :attr:`scene` with other point loads and distributed forces, sections,
+        spring stiffnesses and end stops (:func:`fenicsbeam.scene.check_case`): the forms
+        are not rebuilt, their data change. The load factor is left as it was, and a load
         path started by :meth:`start_load_path` ends.
 
         Raises:
@@ -661,13 +670,13 @@ class ChainProblem:
                 new problem for it.
 
         """
-        check_load_case(self.scene, scene)
+        check_case(self.scene, scene)
         for i, b in enumerate(scene.beams):
             if any(b.force_per_length) and "force_per_length" not in self._terms:
                 raise SceneError(
                     f"{scene.locate('beam', i, 'force_per_length')}: [[beam]] {b.name!r}: "
                     "force_per_length, but the problem's scene had no distributed force, so "
-                    "its forms have none: make a new problem for this load case"
+                    "its forms have none: make a new problem for this case"
                 )
         for i, load in enumerate(scene.loads):
             missing = sorted(self._terms_of(load) - self._terms)
@@ -678,7 +687,7 @@ class ChainProblem:
                 raise SceneError(
                     f"{scene.locate('load', i)}: [[load]] #{i + 1} on {load.beam!r} {load.at}: "
                     f"a {what} at {where}, but the problem's scene had none, so its forms "
-                    "have no such term: make a new problem for this load case"
+                    "have no such term: make a new problem for this case"
                 )
         self._check_loads(scene)
         self.scene = scene
@@ -688,6 +697,14 @@ class ChainProblem:
         self._assign_loads()
         self._assign_joint_loads()
         self.set_load_factor(self.current_load_factor)
+        self._assign_sections()
+        self._assign_springs()
+        self.pivot_stiffness.x.array[:] = 0.0
+        for sup in scene.supports:
+            if sup.kind == "pivot":
+                self._at_vertex(self.pivot_stiffness, sup.beam, sup.at, sup.stiffness)
+        for name in ("_springs0", "_pivot0", "_pivot_mask"):  # stiffen_rotations' base
+            self.__dict__.pop(name, None)
 
     def load_values(self) -> list[npt.NDArray[np.float64]]:
         """Copies of the load functions' values at the current load factor."""
@@ -697,7 +714,7 @@ class ChainProblem:
         """A load path from the loads ``start`` (:meth:`load_values`) to :attr:`scene`'s.
 
         Load factor 0 applies ``start``, 1 the scene's loads, every load linear in between.
-        It ends at the next :meth:`update_loads`.
+        It ends at the next :meth:`update`.
         """
         self._load_path = None
         self.set_load_factor(1.0)
@@ -809,8 +826,7 @@ class BeamProblem(ChainProblem):
         self.C_M = dolfinx.fem.Function(DG0v, name="C_M")
         self.f = dolfinx.fem.Function(DG0v, name="force_per_length")
         self.B = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3, 3))), name="B")
-        cellwise(self.C_N, np.array([b.section.force_stiffness() for b in beams])[bm.cell_beam])
-        cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
+        self._assign_sections()
         bases = np.array([orthonormal_basis(pivot_axes.get(i)) for i in range(len(beams))])
         cellwise(self.B, bases[bm.cell_beam])
 
@@ -827,6 +843,23 @@ class BeamProblem(ChainProblem):
         for s in self.scene.supports:
             if s.kind == "pivot":
                 self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+
+    def _assign_sections(self) -> None:
+        bm, beams = self.beam_mesh, self.scene.beams
+        cellwise(self.C_N, np.array([b.section.force_stiffness() for b in beams])[bm.cell_beam])
+        cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
+
+    def _assign_springs(self) -> None:
+        for site in self.beam_mesh.joints:
+            if site.vertex < 0:
+                continue
+            joint = self.scene.joints[site.joint]
+            springs = KINDS[joint.kind].springs(joint)
+            f = self._slot_data[site.slot]["springs"]
+            dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
+            f.x.array[dof * len(SPRINGS) : (dof + 1) * len(SPRINGS)] = [
+                springs.get(name, 0.0) for name in SPRINGS
+            ]
 
     def _terms_of(self, load: Load) -> set[str]:
         at_joint = (load.beam, load.at) in self._joint_end_map  # in the joint's integral

@@ -29,7 +29,7 @@ __all__ = [
     "SolverOptions",
     "Support",
     "check_geometry",
-    "check_load_case",
+    "check_case",
     "check_scene",
     "load_scene",
     "parse_scene",
@@ -940,37 +940,32 @@ def check_scene(scene: Scene) -> None:
             )
 
 
-#: Solver options read at each solve, not at the set-up: another load case may change them.
-LOAD_CASE_OPTIONS = ("steps", "max_iterations", "max_cuts", "rtol", "stol", "max_steps")
+#: Solver options read at each solve, not at the set-up: another case may change them.
+CASE_OPTIONS = ("steps", "max_iterations", "max_cuts", "rtol", "stol", "max_steps")
+#: What a case may change, by table: values the forms read as data, not structure.
+CASE_KEYS = {
+    "beam": ("force_per_length", "section"),
+    "support": ("stiffness",),
+    "joint": ("stiffness", "rotational_stiffness", "axial_stiffness", "max_slide"),
+}
 
 
-def check_load_case(old: Scene, new: Scene) -> None:
-    """Check that ``new`` is ``old`` with other loads: a load case of the same problem.
+def check_case(old: Scene, new: Scene) -> None:
+    """Check that ``new`` is a case of ``old``'s problem: other loads and stiffnesses.
 
-    ``new`` may differ from ``old`` in its point loads (any number, at any beam end), the
-    beams' ``force_per_length`` and the solver options of :data:`LOAD_CASE_OPTIONS`; the
-    geometry, sections, supports, joints and the discretisation are ``old``'s. Which load
-    terms the problem's forms have is checked by the problem (``update_loads``). Pure data,
-    nothing collective.
+    ``new`` may differ from ``old`` in its point loads (any number, at any beam end) and in
+    the values of :data:`CASE_KEYS` (distributed forces, sections, spring stiffnesses, end
+    stops) and of the solver options :data:`CASE_OPTIONS`. The geometry, the element
+    counts, the kinds of supports and joints, their axes and spring laws, and the
+    discretisation are ``old``'s. Which load terms the problem's forms have is checked by
+    the problem (``ChainProblem.update``). Pure data, nothing collective.
 
     Raises:
         SceneError: naming the beam, support, joint, option or load at fault.
 
     """
-    if len(new.beams) != len(old.beams):
-        raise SceneError(
-            f"{new.source}: {len(new.beams)} beams, the problem has {len(old.beams)}: another "
-            "structure needs a new problem"
-        )
-    for i, (a, b) in enumerate(zip(old.beams, new.beams, strict=True)):
-        keys = _differences(replace(a, force_per_length=_ZERO), replace(b, force_per_length=_ZERO))
-        if keys:
-            _at(new, "beam", i, f"[[beam]] {b.name!r}").fail(
-                f"{_names(keys)} {_differ(keys)} from the problem's beam {a.name!r}: a load case "
-                "changes loads only (make a new problem for another structure)",
-                keys[0],
-            )
     tables: tuple[tuple[str, Sequence[Any], Sequence[Any]], ...] = (
+        ("beam", old.beams, new.beams),
         ("support", old.supports, new.supports),
         ("joint", old.joints, new.joints),
     )
@@ -978,21 +973,23 @@ def check_load_case(old: Scene, new: Scene) -> None:
         if len(first) != len(second):
             raise SceneError(
                 f"{new.source}: {len(second)} [[{table}]] tables, the problem has "
-                f"{len(first)}: a load case changes loads only"
+                f"{len(first)}: another structure needs a new problem"
             )
-        for i, (c, d) in enumerate(zip(first, second, strict=True)):
-            keys = _differences(c, d)
+        for i, (a, b) in enumerate(zip(first, second, strict=True)):
+            keys = [k for k in _differences(a, b) if k not in CASE_KEYS[table]]
             if keys:
-                _at(new, table, i, f"[[{table}]] #{i + 1}").fail(
-                    f"{_names(keys)} {_differ(keys)} from the problem's: a load case changes "
-                    "loads only",
+                label = f"[[{table}]] {b.name!r}" if table != "support" else f"[[support]] #{i + 1}"
+                _at(new, table, i, label).fail(
+                    f"{_names(keys)} {_differ(keys)} from the problem's: a case changes loads "
+                    f"and the values of {_names(CASE_KEYS[table])} only (make a new problem "
+                    "for another structure)",
                     keys[0],
                 )
-    keys = [k for k in _differences(old.solver, new.solver) if k not in LOAD_CASE_OPTIONS]
+    keys = [k for k in _differences(old.solver, new.solver) if k not in CASE_OPTIONS]
     if keys:
         raise SceneError(
             f"{new.source}: [solver] {_names(keys)} {_differ(keys)} from the problem's: only "
-            f"{_names(LOAD_CASE_OPTIONS)} may change between load cases"
+            f"{_names(CASE_OPTIONS)} may change between cases"
         )
     beams = {b.name for b in new.beams}
     for i, ld in enumerate(new.loads):
@@ -1004,15 +1001,27 @@ def check_load_case(old: Scene, new: Scene) -> None:
         if ld.moment_type not in _MOMENT_TYPES:
             where.fail(f"moment_type must be 'dead' or 'follower', got {ld.moment_type!r}")
         for key in ("force", "moment"):
-            value = getattr(ld, key)
-            if len(value) != 3 or not all(math.isfinite(float(c)) for c in value):
-                where.fail(f"{key} must be 3 finite numbers, got {value!r}", key)
+            _finite_vector(getattr(ld, key), where, key)
     for i, b in enumerate(new.beams):
-        value = b.force_per_length
-        if len(value) != 3 or not all(math.isfinite(float(c)) for c in value):
-            _at(new, "beam", i, f"[[beam]] {b.name!r}").fail(
-                f"force_per_length must be 3 finite numbers, got {value!r}", "force_per_length"
-            )
+        where = _at(new, "beam", i, f"[[beam]] {b.name!r}")
+        _finite_vector(b.force_per_length, where, "force_per_length")
+        for key in b.section.__dataclass_fields__:
+            _positive(getattr(b.section, key), where, key)
+    for i, sup in enumerate(new.supports):
+        where = _at(new, "support", i, f"[[support]] #{i + 1}")
+        _positive(sup.stiffness, where, "stiffness", allow_zero=True)
+    for i, j in enumerate(new.joints):
+        where = _at(new, "joint", i, f"[[joint]] {j.name!r}")
+        for key in ("stiffness", "rotational_stiffness", "axial_stiffness"):
+            _positive(getattr(j, key), where, key, allow_zero=True)
+        if j.max_slide is not None:
+            _positive(j.max_slide, where, "max_slide")
+    check_scene(new)  # (a pivot spring at a joint)
+
+
+def _finite_vector(value: Any, where: _Where, key: str) -> None:
+    if len(value) != 3 or not all(math.isfinite(float(c)) for c in value):
+        where.fail(f"{key} must be 3 finite numbers, got {value!r}", key)
 
 
 def _differ(keys: Sequence[str]) -> str:

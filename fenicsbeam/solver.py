@@ -479,20 +479,21 @@ class Solver:
         start: Literal["reference", "current"] = "reference",
         on_step: Callable[[LoadStep], None] | None = None,
     ) -> SolveReport:
-        """Solve another load case of the same problem: no new set-up, nothing compiled.
+        """Solve another case of the same problem: no new set-up, nothing compiled.
 
-        ``scene`` is the problem's scene with other loads (point loads, distributed forces;
-        see :func:`fenicsbeam.scene.check_load_case`): :meth:`BeamProblem.update_loads` checks
-        that, before any collective call. The tolerances are a fresh solve's.
+        ``scene`` is the problem's scene with other loads (point loads, distributed forces)
+        or stiffnesses (sections, springs, end stops): :func:`fenicsbeam.scene.check_case`
+        and :meth:`BeamProblem.update` check that, before any collective call. The
+        tolerances are a fresh solve's.
 
         Args:
-            scene: the load case.
+            scene: the case.
             start: ``"reference"``: from the reference configuration in the scene's load
                 steps, as a fresh :func:`solve` would (its answer to round-off);
                 ``"current"``: from the current state and its loads, every load moving
-                linearly to the new one as the load factor goes from 0 to 1 (continuation:
-                quasi-static paths, load sweeps; fewer iterations, and the branch of the
-                current state where there are several).
+                linearly to the new one as the load factor goes from 0 to 1, under the new
+                stiffnesses (continuation: quasi-static paths, load sweeps; fewer
+                iterations, and the branch of the current state where there are several).
             on_step: called after each converged step.
 
         Returns:
@@ -500,7 +501,7 @@ class Solver:
             hold the last converged step, whose loads are at its load factor.
 
         Raises:
-            SceneError: (a ValueError) if ``scene`` is not a load case of the problem.
+            SceneError: (a ValueError) if ``scene`` is not a case of the problem.
 
         """
         if start not in ("reference", "current"):
@@ -508,11 +509,12 @@ class Solver:
         t0 = time.perf_counter()
         problem = self.problem
         before = problem.load_values() if start == "current" else None
-        problem.update_loads(scene)  # (checks first)
+        problem.update(scene)  # (checks first)
         state = _State(problem)
         current = state.get()
         state.set(np.concatenate(problem.reference_unknowns()))
-        self.force_scale = self._force_scale()  # the tolerance of a fresh solve
+        self.force_scale = self._force_scale()  # the tolerances of a fresh solve
+        self._floor = self._round_off_floor()
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
         if before is None:

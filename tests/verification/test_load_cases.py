@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cases import bend45, cantilever, isotropic
+from cases import bend45, cantilever, isotropic, straight_chain
 from test_bend45 import CONVERGED
 
 import fenicsbeam
@@ -150,12 +150,19 @@ def test_not_a_load_case_is_refused_and_changes_nothing():
         "a dead moment at a free end": dataclasses.replace(
             scene, loads=(dataclasses.replace(scene.loads[0], moment=(1.0, 0, 0)),)
         ),
-        "section": dataclasses.replace(
+        "'arc' differs": dataclasses.replace(
             scene,
             beams=(
                 dataclasses.replace(
-                    scene.beams[0],
-                    section=dataclasses.replace(scene.beams[0].section, EA=2e7),
+                    scene.beams[0], arc=dataclasses.replace(scene.beams[0].arc, radius=90.0)
+                ),
+            ),
+        ),
+        "'EA' must be > 0": dataclasses.replace(
+            scene,
+            beams=(
+                dataclasses.replace(
+                    scene.beams[0], section=dataclasses.replace(scene.beams[0].section, EA=0.0)
                 ),
             ),
         ),
@@ -252,12 +259,15 @@ def test_loads_at_a_joint_change(name, beam, load):
 
 
 def test_load_case_check_names_the_table_at_fault():
-    """Pure data (scene.check_load_case): the joint, support, beam or option that differs."""
+    """Pure data (scene.check_case): the joint, support, beam or option that differs."""
     scene = fenicsbeam.load_scene(MESHES / "report_chain.toml")
-    joint = dataclasses.replace(scene.joints[0], stiffness=scene.joints[0].stiffness + 1.0)
+    joint = dataclasses.replace(scene.joints[0], law="linear")
     cases = {
-        r"report_chain.toml:\d+: \[\[joint\]\] #1: 'stiffness' differs": dataclasses.replace(
+        r"report_chain.toml:\d+: \[\[joint\]\] 'elbow': 'law' differs": dataclasses.replace(
             scene, joints=(joint,)
+        ),
+        r"\[\[joint\]\] 'elbow': 'stiffness' must be >= 0": dataclasses.replace(
+            scene, joints=(dataclasses.replace(scene.joints[0], stiffness=-1.0),)
         ),
         r"\[\[support\]\] #1: 'kind' differs": dataclasses.replace(
             scene, supports=(dataclasses.replace(scene.supports[0], kind="pivot"),)
@@ -268,9 +278,95 @@ def test_load_case_check_names_the_table_at_fault():
         r"\[solver\] 'tangent' differs": dataclasses.replace(
             scene, solver=dataclasses.replace(scene.solver, tangent="exact")
         ),
-        "1 beams, the problem has 2": dataclasses.replace(scene, beams=scene.beams[:1]),
+        r"1 \[\[beam\]\] tables, the problem has 2": dataclasses.replace(
+            scene, beams=scene.beams[:1]
+        ),
     }
     for words, case in cases.items():
         with pytest.raises(SceneError, match=words):
-            fenicsbeam.scene.check_load_case(scene, case)
-    fenicsbeam.scene.check_load_case(scene, scaled(scene, 3.0))  # a load case
+            fenicsbeam.scene.check_case(scene, case)
+    fenicsbeam.scene.check_case(scene, scaled(scene, 3.0))  # a load case
+
+
+def stiffer(scene, factor):
+    """``scene`` with every section and spring stiffness times ``factor``."""
+    beams = tuple(
+        dataclasses.replace(
+            b,
+            section=dataclasses.replace(
+                b.section, **{k: factor * getattr(b.section, k) for k in ("EA", "EI1", "EI2")}
+            ),
+        )
+        for b in scene.beams
+    )
+    keys = ("stiffness", "rotational_stiffness", "axial_stiffness")
+    joints = tuple(
+        dataclasses.replace(j, **{k: factor * getattr(j, k) for k in keys}) for j in scene.joints
+    )
+    supports = tuple(dataclasses.replace(s, stiffness=factor * s.stiffness) for s in scene.supports)
+    return dataclasses.replace(scene, beams=beams, joints=joints, supports=supports)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    "name", ["bend45", "three_link_arm", "prismatic_cylindrical", "long_chain"]
+)
+def test_stiffness_case_is_a_fresh_solve(name):
+    """Sections, joint springs, pivot springs and end stops changed: a fresh solve's answer."""
+    scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
+    solver = Solver(discretise(scene))
+    assert solver.solve().converged
+    case = stiffer(scene, 0.7)
+    joints = tuple(
+        dataclasses.replace(j, max_slide=0.05) if j.max_slide is not None else j
+        for j in case.joints
+    )
+    case = dataclasses.replace(case, joints=joints)
+    problem, fresh = solve(case)
+    assert fresh.converged, fresh.message
+    expected = tips(problem, case)
+    size = np.abs(expected).max()
+    assert np.abs(tips(solver.problem, scene) - expected).max() > 1e-3 * size  # it moved
+    report = solver.resolve(case)
+    assert report.converged, report.message
+    assert report.newton_iterations == fresh.newton_iterations
+    assert np.abs(tips(solver.problem, case) - expected).max() < 1e-12 * size
+    for joint in case.joints:
+        ours, theirs = solver.problem.joint_state(joint.name), problem.joint_state(joint.name)
+        assert abs(ours.slide - theirs.slide) < 1e-12 * size
+        assert abs(ours.angle - theirs.angle) < 1e-10
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("start", ["reference", "current"])
+def test_soft_hinge_case_is_a_fresh_solve(start):
+    """Three links: a free hinge j0 (solved through the solver's homotopy from stiffened
+    hinges, whose base springs must be the case's) and a hinge j1 whose stiffness k goes from
+    1 to 0.3, under a tip force and moment. The free hinge carries no moment, j1 the spring's
+    k sin(angle); the answer is the fresh solve's."""
+
+    def scene(k):
+        chain = straight_chain(
+            lengths=[1.0, 1.0, 1.0],
+            elements=4,
+            section=isotropic(EI=1.0, EA=1e4),
+            kinds=["revolute", "revolute"],
+            stiffness=0.0,
+            force=(0.0, 0.5, 0.0),
+            moment=(0.0, 0.0, 0.05),
+        )
+        return dataclasses.replace(
+            chain, joints=(chain.joints[0], dataclasses.replace(chain.joints[1], stiffness=k))
+        )
+
+    solver = Solver(discretise(scene(1.0)))
+    assert solver.solve().converged
+    report = solver.resolve(scene(0.3), start=start)
+    assert report.converged, report.message
+    problem, fresh = solve(scene(0.3))
+    assert fresh.converged, fresh.message
+    ours, theirs = solver.problem.end_state("b2", "end")[0], problem.end_state("b2", "end")[0]
+    assert np.allclose(ours, theirs, rtol=0, atol=1e-9)
+    j0, j1 = (solver.problem.joint_state(name) for name in ("j0", "j1"))
+    assert abs(j0.moment[2]) < 1e-9
+    assert abs(j1.moment[2] - 0.3 * math.sin(j1.angle)) < 1e-9
