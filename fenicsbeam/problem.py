@@ -29,6 +29,7 @@ on the unknowns instead of a multiplier.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -573,6 +574,81 @@ class ChainProblem:
             if any(springs[n] < limit for n in self._ROTATIONAL if n in springs):
                 return True
         return any(s.kind == "pivot" and s.stiffness < limit for s in self.scene.supports)
+
+    def soft_swing(self, ratio: float = 1e-2) -> float:
+        """Radians a soft spring (:meth:`has_soft_rotations`) turns in the linear response.
+
+        The moment that the full load applies about each soft hinge or pivot in the
+        reference configuration (the loads beyond a joint, or of the whole chain about a
+        pivot; a distributed force as its resultant at the beam's middle), about its axis
+        (all of it for a spherical joint), over its stiffness; the largest. Links held by a
+        support beyond the spring too do not swing. 0 without soft springs, infinite for a
+        free one that the load turns: how far Newton's first step from the reference
+        configuration swings a link.
+        """
+        limit = ratio * self.spring_scale()
+        scene, curves = self.scene, self.beam_mesh.curves
+        ends = {
+            (b.name, at): c.position(np.array([0.0 if at == "start" else c.length]))[0]
+            for b, c in zip(scene.beams, curves, strict=True)
+            for at in ("start", "end")
+        }
+        children: dict[str, list[str]] = {b.name: [] for b in scene.beams}
+        for j in scene.joints:
+            children[j.parent].append(j.child)
+            children[j.child].append(j.parent)  # (undirected; a joint's side is chosen below)
+
+        def moment(beams: set[str], about: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+            total = np.zeros(3)
+            for ld in scene.loads:
+                if ld.beam in beams:
+                    total += np.cross(ends[(ld.beam, ld.at)] - about, ld.force) + ld.moment
+            for b, c in zip(scene.beams, curves, strict=True):
+                if b.name in beams and any(b.force_per_length):
+                    middle = c.position(np.array([c.length / 2]))[0]
+                    total += np.cross(middle - about, c.length * np.asarray(b.force_per_length))
+            return total
+
+        def beyond(start: str, cut: str) -> set[str]:
+            """The beams reached from ``start`` without passing to ``cut``."""
+            seen, stack = {start}, [start]
+            while stack:
+                for other in children[stack.pop()]:
+                    if other not in seen and other != cut:
+                        seen.add(other)
+                        stack.append(other)
+            return seen
+
+        supported = {sup.beam for sup in scene.supports}
+        swing = 0.0
+        for j in scene.joints:
+            values = KINDS[j.kind].springs(j)
+            soft = [values[n] for n in self._ROTATIONAL if n in values and values[n] < limit]
+            if not soft:
+                continue
+            links = beyond(j.child, j.parent)
+            if links & supported:  # held beyond the joint too: no swing
+                continue
+            m = moment(links, ends[(j.child, "start")])
+            axis = KINDS[j.kind].hinge_axis(j)
+            turn = float(
+                np.linalg.norm(m)
+                if j.kind == "spherical" or axis is None
+                else abs(np.dot(m, axis) / np.linalg.norm(axis))
+            )
+            swing = max(swing, turn / min(soft) if min(soft) > 0 else (math.inf if turn else 0))
+        for sup in scene.supports:
+            if sup.kind != "pivot" or sup.stiffness >= limit:
+                continue
+            links = beyond(sup.beam, "")
+            if sum(other.beam in links for other in scene.supports) > 1:  # held elsewhere too
+                continue
+            m = moment(links, ends[(sup.beam, sup.at)])
+            axis = np.asarray(sup.axis if sup.axis is not None else (0.0, 0.0, 1.0))
+            turn = abs(float(np.dot(m, axis) / np.linalg.norm(axis)))
+            k = sup.stiffness
+            swing = max(swing, turn / k if k > 0 else (math.inf if turn else 0.0))
+        return swing
 
     @property
     def form_unknowns(self) -> list[dolfinx.fem.Function]:

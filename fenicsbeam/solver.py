@@ -537,6 +537,14 @@ class Solver:
         smallest = increment / 2**opts.max_cuts
         current, previous = state.get(), None
         previous_factor = 0.0
+        # From the reference configuration Newton's first step turns a link on a soft hinge
+        # or pivot by its linear response, F L / k radians: when that may pass a radian it
+        # can end on an unstable branch (the planar angle problems did, with the link
+        # against the force). The first load step is then solved by the homotopy from
+        # stiffened springs (:meth:`_stiffened`).
+        soft_start = self.problem.soft_swing() > opts.steps and np.array_equal(
+            current, np.concatenate(self.problem.reference_unknowns())
+        )
         while report.load_factor < 1.0:
             self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)
@@ -550,10 +558,11 @@ class Solver:
                 if self._residual_norm(target) < plain:  # the secant starts closer
                     ok, its, residual, why = self._try(target)
                     report.failed_iterations += 0 if ok else its
+            homotopy = soft_start and report.load_factor == 0.0
             if not ok:
                 state.set(current)
-                ok, its, residual, why = self._try(target)
-            if not ok and self.problem.has_soft_rotations():
+                ok, its, residual, why = (self._stiffened if homotopy else self._try)(target)
+            if not ok and not homotopy and self.problem.has_soft_rotations():
                 state.set(current)
                 ok, its, residual, why = self._stiffened(target)
             for _ in range(8):  # end stops touched or released: solve the same load again

@@ -4,6 +4,7 @@ Longer variants belong in benchmarks/. Soft and free joints are reached by conti
 stiffened ones (fenicsbeam.solver.Solver._stiffened).
 """
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -128,6 +129,68 @@ def test_free_hinge_aligns_the_link_with_the_force(kappa):
     # the spring's moment kappa sin(phi) is carried by the force's lever arm
     assert np.allclose(link, [0.0, 1.0, 0.0], atol=1e-9 + 4 * kappa)
     assert state.angle > 1.0
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("kappa", [1e-5, 1e-4, 1e-3])
+def test_soft_hinge_finds_the_stable_branch_in_every_formulation(kappa):
+    """A soft hinge (kappa EI/L) and a transverse tip force: Newton's first step from the
+    straight chain turns the link by the linear response, F L / kappa = 100 to 10 000 rad.
+    The planar angle problems used to end there on the branch with the link against the
+    force; the first load step now goes through the stiffened springs' homotopy. Statics of
+    the second link: the hinge carries the tip force's moment about it, kappa sin(angle),
+    with the link along the force; the planar problems give the 3D answer."""
+    tips = {}
+    for formulation in ("3d", "planar", "planar-angle", "planar-quaternion"):
+        scene = straight_chain(
+            lengths=[1.0, 1.0],
+            elements=4,
+            section=isotropic(EI=1.0, EA=1e4),
+            kinds=["revolute"],
+            stiffness=kappa,
+            force=(0.0, 0.5, 0.0),
+        )
+        options = SolverOptions(degree=2, steps=5, formulation=formulation)
+        problem, report = solve(
+            Scene(scene.beams, scene.supports, scene.loads, scene.joints, options)
+        )
+        assert report.converged, report.message
+        tip, joint = (problem.end_state("b1", at)[0] for at in ("end", "start"))
+        state = problem.joint_state("j0")
+        lever = np.cross(tip - joint, [0.0, 0.5, 0.0])[2]
+        assert abs(state.moment[2] - lever) < 1e-9
+        assert abs(state.moment[2] - kappa * math.sin(state.angle)) < 1e-9
+        assert (tip - joint)[1] > 0.99 * np.linalg.norm(tip - joint)  # with the force
+        tips[formulation] = tip
+    for formulation in ("planar", "planar-quaternion"):  # the 3D discretisation
+        assert np.allclose(tips[formulation], tips["3d"], rtol=0, atol=1e-10), formulation
+    # (the angle interpolated: another discretisation, the same limit)
+    assert np.allclose(tips["planar-angle"], tips["3d"], rtol=0, atol=1e-5)
+
+
+def test_soft_swing_is_the_linear_turn_of_the_softest_spring():
+    """Solver's cue for the homotopy: the reference moment about a soft spring over k."""
+    from fenicsbeam.solver import discretise
+
+    scene = straight_chain(
+        lengths=[1.0, 2.0],
+        elements=2,
+        section=isotropic(EI=1.0, EA=1e4),
+        kinds=["revolute"],
+        stiffness=1e-3,
+        force=(0.0, 0.5, 0.0),
+        moment=(0.0, 0.0, 0.1),
+    )
+    # the tip force 2 from the hinge, and the moment, about z: (2 x 0.5 + 0.1) / 1e-3
+    assert discretise(scene).soft_swing() == pytest.approx(1100.0, rel=1e-12)
+    stiff = dataclasses.replace(scene.joints[0], stiffness=1.0)
+    assert discretise(dataclasses.replace(scene, joints=(stiff,))).soft_swing() == 0.0
+    held = dataclasses.replace(
+        scene, supports=(*scene.supports, Support("b1", "end", "pivot", axis=(0, 0, 1.0)))
+    )
+    assert discretise(held).soft_swing() == 0.0  # held beyond the hinge: no swing
+    free = dataclasses.replace(scene.joints[0], stiffness=0.0)
+    assert discretise(dataclasses.replace(scene, joints=(free,))).soft_swing() == math.inf
 
 
 @pytest.mark.mpi
