@@ -1,12 +1,15 @@
-"""Load sweeps: a new problem per load case against ``Solver.resolve`` on one problem.
+"""Sweeps: a new problem per case against ``Solver.resolve`` on one problem.
 
 Run (warm JIT cache; about 1 min on a 2-core machine)::
 
     .venv/bin/python benchmarks/bench_load_cases.py [SCENE.toml ...] [--cases 10] [--repeat 3]
+        [--vary loads|stiffness]
 
 For each scene (by default the bend, the report's chain, the three-link arm and the planar
-long chain of ``meshes/``), in its own process, the loads scaled by k / K for k = 1..K
-(``--cases`` K), solved three ways:
+long chain of ``meshes/``), in its own process, K cases (``--cases`` K): the loads scaled
+by k / K for k = 1..K, or with ``--vary stiffness`` every section and spring stiffness
+scaled by 2 - k / K (a parameter study, from twice as stiff to the scene's), solved three
+ways:
 
 - **fresh**: ``solve(case)`` for each case, a new problem (set-up and solve) each time;
 - **resolve**: one problem, ``solver.resolve(case)`` from the reference configuration in
@@ -52,7 +55,27 @@ def scaled(scene: Any, factor: float) -> Any:
     return dataclasses.replace(scene, loads=loads, beams=beams)
 
 
-def run(path: str, cases: int, repeat: int) -> dict[str, Any]:
+def stiffer(scene: Any, factor: float) -> Any:
+    """``scene`` with every section and spring stiffness times ``factor``."""
+    beams = tuple(
+        dataclasses.replace(
+            b,
+            section=dataclasses.replace(
+                b.section,
+                **{k: factor * getattr(b.section, k) for k in b.section.__dataclass_fields__},
+            ),
+        )
+        for b in scene.beams
+    )
+    keys = ("stiffness", "rotational_stiffness", "axial_stiffness")
+    joints = tuple(
+        dataclasses.replace(j, **{k: factor * getattr(j, k) for k in keys}) for j in scene.joints
+    )
+    supports = tuple(dataclasses.replace(s, stiffness=factor * s.stiffness) for s in scene.supports)
+    return dataclasses.replace(scene, beams=beams, joints=joints, supports=supports)
+
+
+def run(path: str, cases: int, repeat: int, vary: str) -> dict[str, Any]:
     """The three sweeps of the scene at ``path`` (serial), best of ``repeat``."""
     import numpy as np
 
@@ -60,7 +83,12 @@ def run(path: str, cases: int, repeat: int) -> dict[str, Any]:
     from fenicsbeam.solver import Solver, discretise, solve
 
     scene = fenicsbeam.load_scene(Path(path))
-    sweep = [scaled(scene, k / cases) for k in range(1, cases + 1)]
+    if vary == "loads":
+        sweep = [scaled(scene, k / cases) for k in range(1, cases + 1)]
+        unloaded = scaled(scene, 0.0)
+    else:
+        sweep = [stiffer(scene, 2 - k / cases) for k in range(1, cases + 1)]
+        unloaded = scaled(stiffer(scene, 2.0), 0.0)
     one_step = [
         dataclasses.replace(c, solver=dataclasses.replace(c.solver, steps=1)) for c in sweep
     ]
@@ -93,7 +121,7 @@ def run(path: str, cases: int, repeat: int) -> dict[str, Any]:
             ("continuation", "current", one_step),
         ):
             if mode == "continuation":  # from the unloaded state, as the first sweep
-                solver.resolve(scaled(scene, 0.0))
+                solver.resolve(unloaded)
             t0 = time.perf_counter()
             total = 0
             tips = []
@@ -123,19 +151,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("scenes", nargs="*", help="scene files (the four of SCENES)")
     parser.add_argument("--cases", type=int, default=10, help="load cases per sweep (10)")
     parser.add_argument("--repeat", type=int, default=3, help="best of this many sweeps (3)")
+    parser.add_argument(
+        "--vary", choices=("loads", "stiffness"), default="loads", help="what the cases change"
+    )
     parser.add_argument("--worker", metavar="SCENE", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         import json
 
-        print(json.dumps(run(args.worker, args.cases, args.repeat)))
+        print(json.dumps(run(args.worker, args.cases, args.repeat, args.vary)))
         return
     scenes = args.scenes or [f"meshes/{name}.toml" for name in SCENES]
     t0 = time.perf_counter()
     rows = []
     for path in scenes:
         cmd = [sys.executable, __file__, "--worker", path]
-        cmd += ["--cases", str(args.cases), "--repeat", str(args.repeat)]
+        cmd += ["--cases", str(args.cases), "--repeat", str(args.repeat), "--vary", args.vary]
         r = run_json(cmd, timeout=1800)
         t, n = r["times"], r["iterations"]
         ms = {key: 1e3 * value / args.cases for key, value in t.items()}
@@ -155,9 +186,14 @@ def main(argv: list[str] | None = None) -> None:
         "resolve: ms per case (its)", "continuation: ms per case (its)",
         "fresh / continuation", "tip difference: resolve / continuation",
     ]  # fmt: skip
+    what = (
+        f"its loads times k / {args.cases}"
+        if args.vary == "loads"
+        else f"its stiffnesses times 2 - k / {args.cases}"
+    )
     print(
-        f"## Load sweeps ({machine()})\n\n`{command}`: {args.cases} load cases per scene "
-        f"(its loads times k / {args.cases}), best of {args.repeat} sweeps, each scene in its "
+        f"## Sweeps ({machine()})\n\n`{command}`: {args.cases} cases per scene "
+        f"({what}), best of {args.repeat} sweeps, each scene in its "
         f"own process; total {time.perf_counter() - t0:.0f} s; {load_average()}. Newton "
         "iterations summed over the sweep (with continuation's failed ones).\n"
     )
