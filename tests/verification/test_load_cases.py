@@ -370,3 +370,32 @@ def test_soft_hinge_case_is_a_fresh_solve(start):
     j0, j1 = (solver.problem.joint_state(name) for name in ("j0", "j1"))
     assert abs(j0.moment[2]) < 1e-9
     assert abs(j1.moment[2] - 0.3 * math.sin(j1.angle)) < 1e-9
+
+
+def test_arc_length_and_stability_cases():
+    """Arc length (the load factor an unknown) traces a case's path too, from the reference
+    and by continuation; a case's steps count the unstable modes."""
+    scene = bend45(P=600.0, elements=16)
+    arc = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, path="arclength"))
+    solver = Solver(discretise(scaled(arc, 0.5)))
+    assert solver.solve().converged
+    for start in ("reference", "current"):
+        report = solver.resolve(arc, start=start)
+        assert report.converged, report.message
+        tip = solver.problem.end_state("bend", "end")[0]
+        assert np.linalg.norm(tip - CONVERGED[600.0]) / np.linalg.norm(CONVERGED[600.0]) < 3e-6
+        solver.resolve(scaled(arc, 0.5))
+    # Euler's column (tests/verification/test_stability.py) from 0.5 to 1.5 P_cr by
+    # continuation: no unstable mode below P_cr, one above, one bifurcation on the way
+    from test_stability import column
+
+    euler = math.pi**2 / 4
+    solver = Solver(discretise(column(16, 2, 0.5 * euler)))
+    assert solver.solve().converged
+    report = solver.resolve(column(16, 2, 1.5 * euler), start="current")
+    assert report.converged, report.message
+    for step in report.steps:
+        load = 0.5 + step.load_factor  # in units of the Euler load
+        if abs(load - 1.0) > 1e-3:
+            assert step.negative_eigenvalues == (0 if load < 1.0 else 1), (load, step)
+    assert len(report.events) == 1 and "bifurcation" in report.events[0]
