@@ -56,6 +56,7 @@ reports positions, frames, forces and moments as 3D vectors in global coordinate
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -119,11 +120,13 @@ class Plane:
         origin: a point of the plane (the first beam's start), shape (3,).
         normal: unit normal n, shape (3,).
         basis: columns e1, e2, n (right-handed, orthonormal), shape (3, 3).
+        section_normals: per beam (nu1, nu2) = (d1 . n, d2 . n), shape (beams, 2).
     """
 
     origin: FloatArray
     normal: FloatArray
     basis: FloatArray
+    section_normals: FloatArray
 
     @property
     def in_plane(self) -> FloatArray:
@@ -222,7 +225,7 @@ def _normal_of(vectors: list[FloatArray]) -> FloatArray | None:
     return vt[2] if sv.size > 1 and sv[1] > PLANE_TOLERANCE * sv[0] else None
 
 
-def _find_plane(scene: Scene) -> Plane | str:
+def _plane_of(scene: Scene) -> Plane | str:
     """The plane of ``scene``, or why there is none (a message naming the key at fault).
 
     The normal comes from the centrelines if they span a plane, else from the first arc,
@@ -273,16 +276,41 @@ def _find_plane(scene: Scene) -> Plane | str:
         n = _unit(n)
         n = n if n[int(np.argmax(np.abs(n)))] > 0 else -n
         why = _reasons(scene, curves, n, origin, size)
+        normals = []
         if why is None:
             for i, c in enumerate(curves):
                 nu = _section_normal(scene, i, c, n)
                 if isinstance(nu, str):
                     why = nu
                     break
+                normals.append(nu)
         if why is None:
-            return Plane(origin, n, orthonormal_basis(n))
+            plane = Plane(origin, n, orthonormal_basis(n), np.array(normals))
+            for value in vars(plane).values():  # (shared: read-only)
+                value.setflags(write=False)
+            return plane
         reason = reason or why
     return reason
+
+
+def _find_plane(scene: Scene) -> Plane | str:
+    """:func:`_plane_of`, once per scene: ``discretise`` asks, then the planar problem.
+
+    (Not kept for centrelines read from files, which may change.)
+    """
+    kept = _PLANES.get(id(scene))
+    if kept is not None and kept[0]() is scene:
+        return kept[1]
+    plane = _plane_of(scene)
+    if any(b.mesh is not None for b in scene.beams):
+        return plane
+    key = id(scene)
+    _PLANES[key] = (weakref.ref(scene, lambda _: _PLANES.pop(key, None)), plane)
+    return plane
+
+
+#: The planes found (or why there is none), by the scene (alive) they were found for.
+_PLANES: dict[int, tuple[weakref.ref[Scene], Plane | str]] = {}
 
 
 def plane_of(scene: Scene) -> Plane:
@@ -600,13 +628,7 @@ class PlanarProblem(ChainProblem):
     def _define_data(self) -> None:
         """Cellwise section data and loads in the plane; vertex-valued point loads."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
-        n = self.plane.normal
-        nus = []
-        for i, c in enumerate(bm.curves):
-            nu = _section_normal(self.scene, i, c, n)
-            assert not isinstance(nu, str)  # plane_of checked it
-            nus.append(nu)
-        nu = self._section_normals = np.array(nus)
+        nu = self._section_normals = self.plane.section_normals
         DG0 = dolfinx.fem.functionspace(msh, ("DG", 0, (3,)))
         DG0_2 = dolfinx.fem.functionspace(msh, ("DG", 0, (2,)))
         #: (GA_t, EA, EI_n): shear, axial and bending stiffness in the plane
@@ -706,22 +728,24 @@ class PlanarProblem(ChainProblem):
         rho = dolfinx.fem.Function(
             dolfinx.fem.functionspace(ref.r0.function_space.mesh, lagrange_element(degree, (2,)))
         )
-        values = rho.x.array.reshape(-1, 2)
+        beams, node_beam = np.unique(ref.node_beam, return_inverse=True)
+        f0 = np.array([self.beam_mesh.curves[b].frame(np.zeros(1))[0] for b in beams])
+        t = f0[:, :, 2] @ E  # (the tangent at s = 0 in the plane)
+        beta = np.arctan2(t[:, 1], t[:, 0])
+        # q_e1 = q_n(-beta) q_f0: the frame at s = 0 turned back so that d3 = e1 (all beams
+        # at once, each quaternion aligned on its own, as one at a time)
+        q_f0 = frame_to_quaternion(f0, starts=np.arange(len(beams)))
+        c, s_ = np.cos(beta / 2), -np.sin(beta / 2)
+        # Hamilton product (c, s_ n) q_f0, then its conjugate e
+        e0 = c * q_f0[:, 0] - s_ * (q_f0[:, 1:] @ n)
+        ev = c[:, None] * q_f0[:, 1:] + q_f0[:, [0]] * s_[:, None] * n
+        ev += s_[:, None] * np.cross(n, q_f0[:, 1:])
+        e = np.column_stack([e0, -ev])[node_beam]  # rel = q0 e, node by node
         q0 = ref.q0.x.array.reshape(-1, 4)
-        for b in np.unique(ref.node_beam):
-            curve = self.beam_mesh.curves[b]
-            f0 = curve.frame(np.zeros(1))
-            t = E.T @ f0[0][:, 2]
-            beta = np.arctan2(t[1], t[0])
-            # q_e1 = q_n(-beta) q_f0: the frame at s = 0 turned back so that d3 = e1
-            q_f0 = frame_to_quaternion(f0)[0]
-            q_back = np.concatenate([[np.cos(beta / 2)], -np.sin(beta / 2) * n])
-            q_e1 = _qmul(q_back, q_f0)
-            k = np.flatnonzero(ref.node_beam == b)
-            e = _conj(q_e1)  # rel = q0 e (Hamilton product, all the beam's nodes at once)
-            a0, av = q0[k, 0], q0[k, 1:]
-            values[k, 0] = a0 * e[0] - av @ e[1:]
-            values[k, 1] = (a0[:, None] * e[1:] + e[0] * av + np.cross(av, e[1:])) @ n
+        a0, av = q0[:, 0], q0[:, 1:]
+        values = rho.x.array.reshape(-1, 2)
+        values[:, 0] = a0 * e[:, 0] - np.einsum("ij,ij->i", av, e[:, 1:])
+        values[:, 1] = (a0[:, None] * e[:, 1:] + e[:, [0]] * av + np.cross(av, e[:, 1:])) @ n
         return rho
 
     def _define_group(self, group: Group) -> PlanarGroup:

@@ -231,6 +231,24 @@ def test_is_planar_finds_the_plane(make, normal):
     assert origin.shape == (3,)
 
 
+def test_the_plane_is_found_once_per_scene():
+    """``discretise`` and the planar problem share it: the same read-only Plane for the same
+    scene, a new one for another scene and for centrelines read from files (which may
+    change)."""
+    from fenicsbeam.planar import _find_plane
+
+    scene = SCENES["report_chain"]()
+    plane = _find_plane(scene)
+    assert _find_plane(scene) is plane
+    assert not plane.normal.flags.writeable and not plane.section_normals.flags.writeable
+    assert plane.section_normals.shape == (len(scene.beams), 2)
+    other = dataclasses.replace(scene)
+    assert _find_plane(other) is not plane
+    assert np.array_equal(_find_plane(other).normal, plane.normal)
+    from_file = mesh_curve()
+    assert _find_plane(from_file) is not _find_plane(from_file)
+
+
 def test_a_beam_on_a_line_is_planar():
     """An axial load only: any plane through the beam holding a section axis."""
     scene = cantilever(elements=2, degree=1, section=ASYM, force=(3.0, 0, 0))
