@@ -28,11 +28,17 @@
 # the three angles: a small Newton iteration solves them below. Stiffening the links (all
 # stiffnesses times $s$) must approach this limit, with an error $O(1/s)$.
 #
+# **One problem, many cases.** The stiffened arms and a sweep of the payload are cases of
+# the flexible arm's problem (`Solver.resolve`): other sections, other loads, nothing set
+# up or compiled again. The payload sweep goes by continuation, each payload from the last
+# one's equilibrium in one load step, and the moment balance above must hold at each.
+#
 # The scene is `meshes/three_link_arm.toml`; `fenicsbeam solve meshes/three_link_arm.toml`
 # solves its flexible case from the command line.
 
 # +
 import dataclasses
+import time
 from pathlib import Path
 
 from mpi4py import MPI
@@ -46,7 +52,7 @@ from fenicsbeam.geometry import cellwise
 from fenicsbeam.io import plot_chain
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import Scene
-from fenicsbeam.solver import jit_options, solve
+from fenicsbeam.solver import Solver, discretise, jit_options
 
 comm = MPI.COMM_WORLD
 here = Path(__file__).resolve().parent
@@ -99,7 +105,7 @@ def link_moments(problem: BeamProblem) -> np.ndarray:
     return Q
 
 
-def arm_state(problem: BeamProblem) -> dict[str, np.ndarray]:
+def arm_state(problem: BeamProblem, payload: np.ndarray = payload) -> dict[str, np.ndarray]:
     """Angles, spring moments and load moments of the base and the joints (collective)."""
     start, frame = problem.end_state(names[0], "start")
     pivots = [start] + [problem.end_state(n, "start")[0] for n in names[1:]]
@@ -124,13 +130,33 @@ def arm_state(problem: BeamProblem) -> dict[str, np.ndarray]:
     }
 
 
-problem, report = solve(scene, comm)
+start = time.perf_counter()
+solver = Solver(discretise(scene, comm))
+problem = solver.problem
+setup = time.perf_counter() - start - solver.timings["compile"]
+report = solver.solve()
+report.timings["setup"] = setup  # (as `solve` counts it: discretise and Solver)
 flexible = arm_state(problem)
+out = Path("output") / "three_link_arm.png"
+out.parent.mkdir(exist_ok=True)
+plot_chain(problem, out, title="Three-link arm under gravity and a 20 N payload")
+
+# the payload up to twice the scene's, each from the last one's equilibrium in one step
+one_step = dataclasses.replace(scene.solver, steps=1)
+sweep = {}
+for factor in (1.25, 1.5, 1.75, 2.0):
+    load = dataclasses.replace(scene.loads[0], force=tuple(factor * payload))
+    case = dataclasses.replace(scene, loads=(load,), solver=one_step)
+    case_report = solver.resolve(case, start="current")
+    assert case_report.converged, case_report.message
+    sweep[factor] = (arm_state(problem, factor * payload), case_report.newton_iterations)
+
+# the links stiffened, from the straight arm as a fresh solve would
 stiff = {}
 for factor in (1e3, 1e4):
-    stiff_problem, stiff_report = solve(stiffened(scene, factor), comm)
+    stiff_report = solver.resolve(stiffened(scene, factor))
     assert stiff_report.converged, stiff_report.message
-    stiff[factor] = arm_state(stiff_problem)
+    stiff[factor] = arm_state(problem)
 # -
 
 # ## The rigid-link closed form, by Newton's method
@@ -181,10 +207,12 @@ if comm.rank == 0:
               f"{stiff[1e4]['phi'][i]:>13.9f} {rigid[i]:>13.9f}")
     print(f"joint conditions: max |gap| = {float(flexible['gap']):.1e}")
     print("timings (s):", {k: round(v, 3) for k, v in report.timings.items()})
-out = Path("output") / "three_link_arm.png"
-out.parent.mkdir(exist_ok=True)
-plot_chain(problem, out, title="Three-link arm under gravity and a 20 N payload")
-if comm.rank == 0:
+    print(f"{'payload (N)':>11} {'tip x':>10} {'tip y':>10} {'Newton its':>10} "
+          f"{'max rel. diff k phi - M':>23}")
+    for factor, (state, its) in sweep.items():
+        diff = np.abs(state["spring"] - state["loads"]).max() / np.abs(state["loads"]).max()
+        print(f"{-factor * payload[1]:>11.1f} {state['tip'][0]:>10.6f} {state['tip'][1]:>10.6f} "
+              f"{its:>10d} {diff:>23.1e}")
     print(f"picture: {out}")
 # -
 
@@ -193,7 +221,9 @@ if comm.rank == 0:
 # * The base reaction moment $k_0\varphi_0$ and the joints' spring moments equal the moments
 #   of the weights and the payload beyond them, to $10^{-8}$ relative (the solver's
 #   residual tolerance is $10^{-10}$ of the load); the joints report the same moment.
-# * The joint conditions hold to $10^{-10}$.
+# * The joint conditions hold to $10^{-10}$. Both hold at every payload of the sweep too,
+#   each solved in a few Newton iterations from the last one, and the tip sinks as the
+#   payload grows.
 # * The links bend (their angles differ from the rigid limit by about $2\times10^{-3}$ rad),
 #   and stiffening them approaches the rigid closed form as $1/s$: tenfold stiffer links,
 #   tenfold smaller error (a ratio between 7 and 13; measured 10.0), $1.6\times10^{-7}$ rad
@@ -201,10 +231,13 @@ if comm.rank == 0:
 
 # +
 assert report.converged
-for state in (flexible, *stiff.values()):
+sweep_states = [state for state, _ in sweep.values()]
+for state in (flexible, *stiff.values(), *sweep_states):
     assert np.all(np.abs(state["spring"] - state["loads"]) < 1e-8 * np.abs(state["loads"]))
     assert np.allclose(state["joint_moment"][1:], state["spring"][1:], rtol=1e-8, atol=0)
     assert state["gap"] < 1e-10
+tips_y = [flexible["tip"][1], *(state["tip"][1] for state in sweep_states)]
+assert np.all(np.diff(tips_y) < 0)  # a heavier payload, a lower hand
 errors = {factor: np.abs(state["phi"] - rigid).max() for factor, state in stiff.items()}
 assert np.abs(flexible["phi"] - rigid).max() > 1e-3  # the flexible links do bend
 assert 7 < errors[1e3] / errors[1e4] < 13
