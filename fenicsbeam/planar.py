@@ -162,16 +162,21 @@ def _section_normal(scene: Scene, i: int, curve: Any, n: FloatArray) -> FloatArr
         return f"{where}: its centreline leaves the plane normal to {n.tolist()}"
     if np.abs(nu[:, :2] - nu[0, :2]).max() > PLANE_TOLERANCE:
         return f"{where}: its section frame turns out of the plane"
-    sec = beam.section
     nu1, nu2 = float(nu[0, 0]), float(nu[0, 1])
+    why = _off_principal(beam.section, nu1, nu2)
+    return np.array([nu1, nu2]) if why is None else f"{where}: normal: {why}"
+
+
+def _off_principal(sec: Any, nu1: float, nu2: float) -> str | None:
+    """Why a section whose axes make (d1 . n, d2 . n) = (nu1, nu2) bends out of the plane."""
     for what, a, b in (("EI1, EI2", sec.EI1, sec.EI2), ("GA1, GA2", sec.GA1, sec.GA2)):
         if abs(a - b) * abs(nu1 * nu2) > PLANE_TOLERANCE * max(abs(a), abs(b)):
             return (
-                f"{where}: normal: the plane normal is not a principal axis of the section "
-                f"(d1 . n = {nu1:.6g}, d2 . n = {nu2:.6g}) and {what} differ, so bending in "
-                "the plane also bends out of it"
+                f"the plane normal is not a principal axis of the section (d1 . n = "
+                f"{nu1:.6g}, d2 . n = {nu2:.6g}) and {what} differ, so bending in the plane "
+                "also bends out of it"
             )
-    return np.array([nu1, nu2])
+    return None
 
 
 def _reasons(
@@ -679,8 +684,18 @@ class PlanarProblem(ChainProblem):
         return terms | ({"moment"} if any(load.moment) else set())  # dead = follower
 
     def _check_loads(self, scene: Scene) -> None:
-        """Every load of ``scene`` in the problem's plane (a load case stays planar)."""
+        """Every load of ``scene`` in the problem's plane, every section bending in it.
+
+        (A case of a planar problem stays planar.)
+        """
         n = self.plane.normal
+        for j, (b, nu) in enumerate(zip(scene.beams, self._section_normals, strict=True)):
+            why = _off_principal(b.section, float(nu[0]), float(nu[1]))
+            if why is not None:
+                raise SceneError(
+                    f"{scene.locate('beam', j)}: [[beam]] {b.name!r}: {why}: make a 3D "
+                    "problem for this case"
+                )
         for j, b in enumerate(scene.beams):
             if any(b.force_per_length) and not _orthogonal(b.force_per_length, n):
                 raise SceneError(

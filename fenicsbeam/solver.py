@@ -542,9 +542,13 @@ class Solver:
         # can end on an unstable branch (the planar angle problems did, with the link
         # against the force). The first load step is then solved by the homotopy from
         # stiffened springs (:meth:`_stiffened`).
-        soft_start = self.problem.soft_swing() > opts.steps and np.array_equal(
-            current, np.concatenate(self.problem.reference_unknowns())
-        )
+        soft_start = (
+            self.problem.soft_swing() > opts.steps
+            and self.problem.beam_mesh.comm.allreduce(
+                np.array_equal(current, np.concatenate(self.problem.reference_unknowns())),
+                op=MPI.LAND,
+            )
+        )  # (every rank takes the same path)
         while report.load_factor < 1.0:
             self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)

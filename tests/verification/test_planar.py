@@ -313,6 +313,22 @@ def test_an_isotropic_section_may_sit_at_any_angle():
     assert is_planar(dataclasses.replace(scene, beams=(beam,))) is not None
 
 
+def test_a_case_whose_section_bends_out_of_the_plane_is_refused():
+    """A planar problem of an oblique isotropic section: a case making it anisotropic would
+    bend out of the plane (not a planar problem any more); a stiffer isotropic one is fine."""
+    scene = _oblique_section()
+    beam = dataclasses.replace(scene.beams[0], section=isotropic(EI=1.0, EA=1e4, GA=300.0))
+    scene = dataclasses.replace(scene, beams=(beam,))
+    solver = Solver(PlanarProblem(scene))
+    assert solver.solve().converged
+    anisotropic = dataclasses.replace(scene, beams=(dataclasses.replace(beam, section=ASYM),))
+    with pytest.raises(SceneError, match=r"'beam'.*not a principal axis.*make a 3D problem"):
+        solver.resolve(anisotropic)
+    stiffer = isotropic(EI=2.0, EA=1e4, GA=300.0)
+    case = dataclasses.replace(scene, beams=(dataclasses.replace(beam, section=stiffer),))
+    assert solver.resolve(case).converged
+
+
 # -- the same answers as 3D -------------------------------------------------------------------
 PARALLEL = ("elastica", "end_stop", "report_chain", "tilted_chain")
 
