@@ -13,6 +13,7 @@ import runpy
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ _SUFFIX = {"vtx": "bp", "xdmf": "xdmf"}  # field formats (as fenicsbeam.output.F
 _DESCRIPTION = """\
 Static equilibrium of chains of geometrically exact 3D beams and joints (FEniCSx).
 
-  fenicsbeam solve SCENE.toml [--output DIR] [--fields [xdmf|vtx]] [--plot]
+  fenicsbeam solve SCENE.toml [...] [--output DIR] [--fields [xdmf|vtx]] [--plot]
   fenicsbeam check SCENE.toml        validate only
   fenicsbeam plot RESULT.json        pictures of a saved result
   fenicsbeam demo [NAME]             run (or list) the demos
@@ -47,12 +48,19 @@ outputs (nothing is written that was not asked for):
   --plot          chain.png (deformed chain, reference in grey) and load_displacement.png
 Without --output, field files and pictures go to the current directory.
 
+Several scene files are solved in turn, and with several, each one's files go to
+DIR/<scene>/ (./<scene>/ without --output). A scene that is a case of the last problem
+(the same structure, other loads, sections, springs or end stops) is solved on it: no new
+set-up, the answers of a separate run (from the reference configuration, or with
+--continuation from the last scene's equilibrium).
+
 A progress line per converged load step (load factor, Newton iterations, residual) goes to
 standard error; --quiet silences everything but errors. Runs under mpiexec -n N.
 
 exit codes: 0 converged; 1 not converged (the summary says at which load factor and why,
 and holds every converged step); 2 bad scene or options (one line naming the key at fault);
-130 interrupted (the files hold the steps converged so far)."""
+130 interrupted (the files hold the steps converged so far). With several scenes, the
+largest over them (every file is checked before anything is solved)."""
 
 _CHECK_EPILOG = """\
 Parses and validates the scene (keys, values, joint graph, supports, geometry and mesh
@@ -128,8 +136,10 @@ def _solve(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
+    scenes = []
     try:
-        scene = load_scene(args.scene, comm=comm)
+        for path in args.scene:  # every scene checked before anything is solved
+            scenes.append(load_scene(path, comm=comm))
     except SceneError as e:
         return _error(str(e)) if comm.rank == 0 else 2
 
@@ -137,16 +147,45 @@ def _solve(args: argparse.Namespace) -> int:
 
     if args.fields is not None and args.fields not in field_formats():
         return _error(f"--fields {args.fields}: this DOLFINx has no ADIOS2; use --fields xdmf")
-    folder = args.output if args.output is not None else Path()
+    several = len(scenes) > 1
+    stems = [Path(path).stem for path in args.scene]
+    if several and args.json is not None:
+        return _error("--json FILE takes one scene; with several, --output DIR writes "
+                      "DIR/<scene>/summary.json")  # fmt: skip
+    if len(set(stems)) < len(stems):
+        twice = sorted({stem for stem in stems if stems.count(stem) > 1})
+        return _error(f"scene files named alike ({', '.join(twice)}): their outputs would "
+                      "collide; rename one")  # fmt: skip
+    base = args.output if args.output is not None else Path()
+    solver: Any = None
+    worst = 0
+    for path, stem, scene in zip(args.scene, stems, scenes, strict=True):
+        folder = base / stem if several else base
+        code, solver = _solve_one(args, comm, scene, path if several else None, folder, solver)
+        if code == 130:
+            return code
+        worst = max(worst, code)
+    return worst
+
+
+def _solve_one(
+    args: argparse.Namespace, comm: Any, scene: Scene, name: Path | None, folder: Path,
+    solver: Any,
+) -> tuple[int, Any]:  # fmt: skip
+    """Solve one scene of ``fenicsbeam solve``: a case of ``solver``'s problem if it is one.
+
+    ``name``: the scene file when there are several (a header line, outputs in ``folder``).
+    Returns the exit code and the solver of the scene's problem.
+    """
     json_path = args.json
     if json_path is None and args.output is not None:
-        json_path = args.output / "summary.json"
-    if args.output is not None and comm.rank == 0:
-        args.output.mkdir(parents=True, exist_ok=True)
+        json_path = folder / "summary.json"
+    if comm.rank == 0 and (args.output is not None or args.fields is not None or args.plot):
+        folder.mkdir(parents=True, exist_ok=True)
     comm.barrier()
 
     from fenicsbeam.results import Recorder, summary
-    from fenicsbeam.solver import LoadStep, solve
+    from fenicsbeam.solver import LoadStep, Solver, discretise
 
     interrupt = _Interrupt(comm)
 
@@ -168,16 +207,35 @@ def _solve(args: argparse.Namespace) -> int:
             fields_path=None if args.fields is None else folder / f"fields.{_SUFFIX[args.fields]}",
             on_step=progress,
         )
-    hooks: dict[str, Any] = (
-        {"on_step": progress}
-        if recorder is None
-        else {"extend": recorder.attach, "on_step": recorder.on_step}
-    )
+    on_step = progress if recorder is None else recorder.on_step
+    case_of = None
+    if solver is not None:
+        try:
+            solver.problem.check_case(scene)  # (pure data: the same on every rank)
+            case_of = solver.problem.scene.source
+        except SceneError:
+            pass
+    if name is not None and comm.rank == 0 and not args.quiet:
+        how = f"a case of {case_of}'s problem (nothing set up again)" if case_of else "set up"
+        print(f"== {name}: {how}", flush=True)
     try:
         with interrupt:
-            problem, report = solve(scene, comm, **hooks)
+            if case_of is not None:
+                if recorder is not None:
+                    recorder.attach(solver.problem)
+                start = "current" if args.continuation else "reference"
+                report = solver.resolve(scene, start=start, on_step=on_step)
+            else:
+                t0 = time.perf_counter()
+                problem = discretise(scene, comm)
+                if recorder is not None:
+                    recorder.attach(problem)
+                solver = Solver(problem)
+                setup = time.perf_counter() - t0 - solver.timings["compile"]
+                report = solver.solve(on_step)
+                report.timings["setup"] = setup
     except SceneError as e:
-        return _error(str(e)) if comm.rank == 0 else 2
+        return (_error(str(e)) if comm.rank == 0 else 2), None
     except (KeyboardInterrupt, _Stop) as stop:
         if recorder is not None and isinstance(stop, _Stop):  # every rank is here
             recorder.close()
@@ -186,7 +244,8 @@ def _solve(args: argparse.Namespace) -> int:
                 last = recorder.history[-1]["load_factor"] if recorder.history else 0.0
                 recorder.interrupted(f"interrupted: last converged load factor {last:.6g}")
             print("error: interrupted", file=sys.stderr)
-        return 130
+        return 130, None
+    problem = solver.problem
     if recorder is not None:
         result = recorder.finish(problem, report)
     else:
@@ -197,8 +256,8 @@ def _solve(args: argparse.Namespace) -> int:
 
             plot_summary(result, folder)
         if not args.quiet:
-            for name, b in result["beams"].items():
-                print(f"{name}: end at {' '.join(f'{x:.10g}' for x in b['end'])}")
+            for beam, b in result["beams"].items():
+                print(f"{beam}: end at {' '.join(f'{x:.10g}' for x in b['end'])}")
             print(
                 f"{'converged' if report.converged else 'NOT converged'}: "
                 f"{len(report.steps)} load steps, {report.newton_iterations} Newton iterations, "
@@ -206,7 +265,7 @@ def _solve(args: argparse.Namespace) -> int:
             )
         if not report.converged:
             print(f"error: {report.message}", file=sys.stderr)
-    return 0 if report.converged else 1
+    return (0 if report.converged else 1), solver
 
 
 class _Stop(Exception):
@@ -330,7 +389,16 @@ def parser() -> argparse.ArgumentParser:
         description="Solve a scene file: load stepping with Newton on the exact Jacobian.",
         formatter_class=raw,
     )  # fmt: skip
-    solve.add_argument("scene", type=Path, help="scene file (TOML)")
+    solve.add_argument(
+        "scene", type=Path, nargs="+",
+        help="scene file (TOML); several: each solved in turn, a case of the last problem "
+        "(other loads or stiffnesses) on that problem, without a new set-up",
+    )  # fmt: skip
+    solve.add_argument(
+        "--continuation", action="store_true",
+        help="solve each case from the last scene's equilibrium (loads moving linearly to "
+        "the case's) instead of from the reference configuration",
+    )  # fmt: skip
     solve.add_argument("--output", type=Path, metavar="DIR", help="put every file written here")
     solve.add_argument("--json", type=Path, metavar="FILE", help="write the summary here")
     solve.add_argument(

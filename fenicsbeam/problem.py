@@ -746,6 +746,31 @@ class ChainProblem:
                 new problem for it.
 
         """
+        self.check_case(scene)
+        self.scene = scene
+        self._load_path = None
+        for f in self._load_functions():
+            f.x.array[:] = 0.0
+        self._assign_loads()
+        self._assign_joint_loads()
+        self.set_load_factor(self.current_load_factor)
+        self._assign_sections()
+        self._assign_springs()
+        self.pivot_stiffness.x.array[:] = 0.0
+        for sup in scene.supports:
+            if sup.kind == "pivot":
+                self._at_vertex(self.pivot_stiffness, sup.beam, sup.at, sup.stiffness)
+        for name in ("_springs0", "_pivot0", "_pivot_mask"):  # stiffen_rotations' base
+            self.__dict__.pop(name, None)
+
+    def check_case(self, scene: Scene) -> None:
+        """Raise unless ``scene`` is a case of this problem (:meth:`update`); changes nothing.
+
+        Raises:
+            SceneError: (a ValueError) naming what differs, or the load or beam that needs
+                a load term the forms lack.
+
+        """
         check_case(self.scene, scene)
         for i, b in enumerate(scene.beams):
             if any(b.force_per_length) and "force_per_length" not in self._terms:
@@ -766,21 +791,6 @@ class ChainProblem:
                     "have no such term: make a new problem for this case"
                 )
         self._check_loads(scene)
-        self.scene = scene
-        self._load_path = None
-        for f in self._load_functions():
-            f.x.array[:] = 0.0
-        self._assign_loads()
-        self._assign_joint_loads()
-        self.set_load_factor(self.current_load_factor)
-        self._assign_sections()
-        self._assign_springs()
-        self.pivot_stiffness.x.array[:] = 0.0
-        for sup in scene.supports:
-            if sup.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, sup.beam, sup.at, sup.stiffness)
-        for name in ("_springs0", "_pivot0", "_pivot_mask"):  # stiffen_rotations' base
-            self.__dict__.pop(name, None)
 
     def load_values(self) -> list[npt.NDArray[np.float64]]:
         """Copies of the load functions' values at the current load factor."""

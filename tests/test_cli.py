@@ -325,3 +325,66 @@ def test_two_ranks_write_the_same_summary_and_fields(tmp_path):
         # at a cell end two cells' values meet: compare sorted by (beam, s, value)
         va, vb = a[name][order_a], b[name][order_b]
         assert np.allclose(np.sort(va, axis=0), np.sort(vb, axis=0), atol=1e-8), name
+
+
+def test_several_scenes_cases_of_one_problem(tmp_path):
+    """A scene with other loads, sections or springs is solved on the last problem (no
+    set-up, the answer of a separate run, bit for bit); another structure gets its own."""
+    chain = (MESHES / "report_chain.toml").read_text()
+    lighter = tmp_path / "lighter.toml"
+    lighter.write_text(chain.replace("force = [0, 150, -40]", "force = [0, 100, -40]"))
+    softer = tmp_path / "softer.toml"
+    softer.write_text(chain.replace("stiffness = 300.0", "stiffness = 150.0"))
+    assert softer.read_text() != chain and lighter.read_text() != chain
+    scenes = [
+        str(MESHES / "report_chain.toml"),
+        str(lighter),
+        str(softer),
+        str(MESHES / "bend45.toml"),
+    ]
+    out = tmp_path / "out"
+    result = run("solve", *scenes, "--output", str(out), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    headers = [line for line in result.stdout.splitlines() if line.startswith("== ")]
+    assert [h.split(": ", 1)[1].startswith("a case of") for h in headers] == [
+        False, True, True, False,
+    ]  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == ["bend45", "lighter", "report_chain", "softer"]
+    for case in (lighter, softer):
+        single = tmp_path / f"{case.stem}.json"
+        assert (
+            run("solve", str(case), "--quiet", "--json", str(single), cwd=tmp_path).returncode == 0
+        )
+        ours = json.loads((out / case.stem / "summary.json").read_text())
+        theirs = json.loads(single.read_text())
+        assert ours["timings"]["compile"] == 0.0
+        assert ours["newton_iterations"] == theirs["newton_iterations"]
+        for beam, b in theirs["beams"].items():
+            assert ours["beams"][beam]["end"] == b["end"]
+    # by continuation, in one load step: the same equilibrium to the solver's tolerance
+    step = tmp_path / "step" / "lighter.toml"
+    step.parent.mkdir()
+    step.write_text(lighter.read_text().replace("steps = 10", "steps = 1"))
+    assert step.read_text() != lighter.read_text()
+    result = run("solve", scenes[0], str(step), "--continuation", "--output", "c", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    ours = json.loads((tmp_path / "c" / "lighter" / "summary.json").read_text())
+    theirs = json.loads((tmp_path / "lighter.json").read_text())
+    assert np.allclose(ours["beams"]["beam2"]["end"], theirs["beams"]["beam2"]["end"], atol=1e-9)
+    assert ours["load_steps"] == 1 and ours["newton_iterations"] < 10
+
+
+def test_several_scenes_bad_input(tmp_path):
+    """Every file is checked before anything is solved; --json takes one scene."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text((MESHES / "bend45.toml").read_text().replace("EA = 1e7", "EAA = 1e7"))
+    result = run("solve", str(MESHES / "bend45.toml"), str(bad), "--output", "o", cwd=tmp_path)
+    assert result.returncode == 2 and "unknown key 'EAA'" in result.stderr
+    assert not (tmp_path / "o").exists()  # nothing solved, nothing written
+    two = [str(MESHES / "bend45.toml"), str(MESHES / "report_chain.toml")]
+    result = run("solve", *two, "--json", "s.json", cwd=tmp_path)
+    assert result.returncode == 2 and "--json FILE takes one scene" in result.stderr
+    (tmp_path / "again").mkdir()
+    shutil.copy(MESHES / "bend45.toml", tmp_path / "again" / "bend45.toml")
+    result = run("solve", two[0], str(tmp_path / "again" / "bend45.toml"), cwd=tmp_path)
+    assert result.returncode == 2 and "named alike (bend45)" in result.stderr
