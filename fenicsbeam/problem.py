@@ -584,70 +584,72 @@ class ChainProblem:
         (all of it for a spherical joint), over its stiffness; the largest. Links held by a
         support beyond the spring too do not swing. 0 without soft springs, infinite for a
         free one that the load turns: how far Newton's first step from the reference
-        configuration swings a link.
+        configuration swings a link. Sums over the joint tree, beams to root: O(beams).
         """
+        if not self.has_soft_rotations(ratio):
+            return 0.0
         limit = ratio * self.spring_scale()
         scene, curves = self.scene, self.beam_mesh.curves
-        ends = {
-            (b.name, at): c.position(np.array([0.0 if at == "start" else c.length]))[0]
-            for b, c in zip(scene.beams, curves, strict=True)
-            for at in ("start", "end")
-        }
-        children: dict[str, list[str]] = {b.name: [] for b in scene.beams}
+        index = self._index
+        count = len(scene.beams)
+        # per beam: resultant force, its moment about the origin plus the moments, supports
+        force, moment = np.zeros((count, 3)), np.zeros((count, 3))
+        supports = np.zeros(count, dtype=np.int64)
+        ends = {}
+        for i, (b, c) in enumerate(zip(scene.beams, curves, strict=True)):
+            ends[(b.name, "start")], ends[(b.name, "end")] = c.position(np.array([0.0, c.length]))
+            if any(b.force_per_length):
+                F = c.length * np.asarray(b.force_per_length, dtype=np.float64)
+                force[i] += F
+                moment[i] += np.cross(c.position(np.array([c.length / 2]))[0], F)
+        for ld in scene.loads:
+            i = index[ld.beam]
+            force[i] += ld.force
+            moment[i] += np.cross(ends[(ld.beam, ld.at)], ld.force) + np.asarray(ld.moment)
+        for sup in scene.supports:
+            supports[index[sup.beam]] += 1
+        parent = np.full(count, -1)
         for j in scene.joints:
-            children[j.parent].append(j.child)
-            children[j.child].append(j.parent)  # (undirected; a joint's side is chosen below)
+            parent[index[j.child]] = index[j.parent]
+        order: list[int] = []  # parents before children
+        children: list[list[int]] = [[] for _ in range(count)]
+        for i in range(count):
+            if parent[i] >= 0:
+                children[parent[i]].append(i)
+        stack = [i for i in range(count) if parent[i] < 0]
+        while stack:
+            order.append(i := stack.pop())
+            stack.extend(children[i])
+        for i in reversed(order):  # subtree sums, children first
+            if parent[i] >= 0:
+                force[parent[i]] += force[i]
+                moment[parent[i]] += moment[i]
+                supports[parent[i]] += supports[i]
+        root = np.arange(count)
+        for i in order:
+            if parent[i] >= 0:
+                root[i] = root[parent[i]]
 
-        def moment(beams: set[str], about: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-            total = np.zeros(3)
-            for ld in scene.loads:
-                if ld.beam in beams:
-                    total += np.cross(ends[(ld.beam, ld.at)] - about, ld.force) + ld.moment
-            for b, c in zip(scene.beams, curves, strict=True):
-                if b.name in beams and any(b.force_per_length):
-                    middle = c.position(np.array([c.length / 2]))[0]
-                    total += np.cross(middle - about, c.length * np.asarray(b.force_per_length))
-            return total
+        def turn(i: int, about: npt.NDArray[np.float64], axis: Any, k: float) -> float:
+            m = moment[i] - np.cross(about, force[i])  # beyond, about the spring's point
+            size = float(
+                np.linalg.norm(m) if axis is None else abs(np.dot(m, axis)) / np.linalg.norm(axis)
+            )
+            return size / k if k > 0 else (math.inf if size > 0 else 0.0)
 
-        def beyond(start: str, cut: str) -> set[str]:
-            """The beams reached from ``start`` without passing to ``cut``."""
-            seen, stack = {start}, [start]
-            while stack:
-                for other in children[stack.pop()]:
-                    if other not in seen and other != cut:
-                        seen.add(other)
-                        stack.append(other)
-            return seen
-
-        supported = {sup.beam for sup in scene.supports}
         swing = 0.0
         for j in scene.joints:
             values = KINDS[j.kind].springs(j)
             soft = [values[n] for n in self._ROTATIONAL if n in values and values[n] < limit]
-            if not soft:
-                continue
-            links = beyond(j.child, j.parent)
-            if links & supported:  # held beyond the joint too: no swing
-                continue
-            m = moment(links, ends[(j.child, "start")])
-            axis = KINDS[j.kind].hinge_axis(j)
-            turn = float(
-                np.linalg.norm(m)
-                if j.kind == "spherical" or axis is None
-                else abs(np.dot(m, axis) / np.linalg.norm(axis))
-            )
-            swing = max(swing, turn / min(soft) if min(soft) > 0 else (math.inf if turn else 0))
+            child = index[j.child]
+            if soft and not supports[child]:  # (held beyond the joint too: no swing)
+                axis = None if j.kind == "spherical" else KINDS[j.kind].hinge_axis(j)
+                swing = max(swing, turn(child, ends[(j.child, "start")], axis, min(soft)))
         for sup in scene.supports:
-            if sup.kind != "pivot" or sup.stiffness >= limit:
-                continue
-            links = beyond(sup.beam, "")
-            if sum(other.beam in links for other in scene.supports) > 1:  # held elsewhere too
-                continue
-            m = moment(links, ends[(sup.beam, sup.at)])
-            axis = np.asarray(sup.axis if sup.axis is not None else (0.0, 0.0, 1.0))
-            turn = abs(float(np.dot(m, axis) / np.linalg.norm(axis)))
-            k = sup.stiffness
-            swing = max(swing, turn / k if k > 0 else (math.inf if turn else 0.0))
+            r = root[index[sup.beam]]
+            if sup.kind == "pivot" and sup.stiffness < limit and supports[r] == 1:
+                axis = sup.axis if sup.axis is not None else (0.0, 0.0, 1.0)
+                swing = max(swing, turn(r, ends[(sup.beam, sup.at)], axis, sup.stiffness))
         return swing
 
     @property

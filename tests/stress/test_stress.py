@@ -191,6 +191,23 @@ def test_soft_swing_is_the_linear_turn_of_the_softest_spring():
     assert discretise(held).soft_swing() == 0.0  # held beyond the hinge: no swing
     free = dataclasses.replace(scene.joints[0], stiffness=0.0)
     assert discretise(dataclasses.replace(scene, joints=(free,))).soft_swing() == math.inf
+    # three links, the tip force 2 from the first hinge and 1 from the second: 2 x 0.5 / k
+    three = straight_chain(
+        lengths=[1.0, 1.0, 1.0],
+        elements=2,
+        section=isotropic(EI=1.0, EA=1e4),
+        kinds=["revolute", "revolute"],
+        stiffness=1e-3,
+        force=(0.0, 0.5, 0.0),
+    )
+    assert discretise(three).soft_swing() == pytest.approx(1000.0, rel=1e-12)
+    # a weight f per length on a free pivot: the whole chain's, f L^2 / 2 about the pivot
+    weight = Beam(
+        "w", 2, (0.0, 0, 0), isotropic(EI=1.0), end=(2.0, 0, 0), force_per_length=(0, -1.0, 0)
+    )
+    pivot = Support("w", "start", "pivot", axis=(0, 0, 1.0), stiffness=1e-4)
+    hanging = Scene((weight,), (pivot,), (), (), SolverOptions(2, 4))
+    assert discretise(hanging).soft_swing() == pytest.approx(2.0 / 1e-4, rel=1e-12)
 
 
 @pytest.mark.mpi
