@@ -399,3 +399,33 @@ def test_arc_length_and_stability_cases():
         if abs(load - 1.0) > 1e-3:
             assert step.negative_eigenvalues == (0 if load < 1.0 else 1), (load, step)
     assert len(report.events) == 1 and "bifurcation" in report.events[0]
+
+
+def test_a_constant_of_an_extension_changed_between_cases():
+    """An energy added in UFL with a Constant (README "Extending the forms in UFL"): another
+    value, the same scene re-solved on the same problem, is a fresh solve with that value."""
+    import dolfinx.fem
+    import ufl
+
+    def foundation(k):
+        def extend(problem):
+            extend.k = dolfinx.fem.Constant(problem.beam_mesh.mesh, k)
+            for g in problem.groups:
+                problem.add_energy(0.5 * extend.k * ufl.dot(g.u, g.u) * problem.jac * g.dx)
+
+        return extend
+
+    scene = bend45(P=600.0)
+    extend = foundation(40.0)
+    problem = discretise(scene)
+    extend(problem)
+    solver = Solver(problem)
+    assert solver.solve().converged
+    before = problem.end_state("bend", "end")[0]
+    extend.k.value = 80.0
+    assert solver.resolve(scene).converged
+    fresh, report = solve(scene, extend=foundation(80.0))
+    assert report.converged
+    tip = problem.end_state("bend", "end")[0]
+    assert np.allclose(tip, fresh.end_state("bend", "end")[0], rtol=0, atol=1e-12)
+    assert np.linalg.norm(tip - before) > 0.1
