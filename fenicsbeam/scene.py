@@ -19,6 +19,8 @@ if TYPE_CHECKING:
     from mpi4py import MPI
 
 __all__ = [
+    "CASE_KEYS",
+    "CASE_OPTIONS",
     "Arc",
     "Beam",
     "Joint",
