@@ -388,3 +388,28 @@ def test_several_scenes_bad_input(tmp_path):
     shutil.copy(MESHES / "bend45.toml", tmp_path / "again" / "bend45.toml")
     result = run("solve", two[0], str(tmp_path / "again" / "bend45.toml"), cwd=tmp_path)
     assert result.returncode == 2 and "named alike (bend45)" in result.stderr
+
+
+def test_several_scenes_on_two_ranks(tmp_path):
+    """The cases of one problem under mpiexec -n 2: the serial run's summaries, fields too."""
+    chain = (MESHES / "report_chain.toml").read_text()
+    lighter = tmp_path / "lighter.toml"
+    lighter.write_text(chain.replace("force = [0, 150, -40]", "force = [0, 100, -40]"))
+    scenes = [str(MESHES / "report_chain.toml"), str(lighter)]
+    command = [sys.executable, "-m", "fenicsbeam.cli", "solve", *scenes, "--quiet", "--output"]
+    serial = subprocess.run([*command, "one"], cwd=tmp_path)
+    parallel = subprocess.run(
+        [mpiexec(), "-n", "2", *command, "two", "--fields", "xdmf"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert serial.returncode == 0 and parallel.returncode == 0, parallel.stderr
+    for stem in ("report_chain", "lighter"):
+        one, two = (
+            json.loads((tmp_path / d / stem / "summary.json").read_text()) for d in ("one", "two")
+        )
+        for name in ("beam1", "beam2"):
+            assert np.allclose(one["beams"][name]["end"], two["beams"][name]["end"], atol=1e-10)
+        assert (tmp_path / "two" / stem / "fields.xdmf").exists()
+    assert two["timings"]["compile"] == 0.0  # (lighter: a case, nothing compiled)
