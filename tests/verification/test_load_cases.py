@@ -1,10 +1,11 @@
-"""Load cases of one problem (``Solver.resolve``): other loads, no new set-up.
+"""Cases of one problem (``Solver.resolve``): other loads or stiffnesses, no new set-up.
 
-From the reference configuration a load case is a fresh solve to round-off; continuation
-from the current state reaches the same equilibrium to the solver's tolerance. Against
+From the reference configuration a case is a fresh solve to round-off; continuation from
+the current state reaches the same equilibrium to the solver's tolerance. Against
 published and closed-form answers: the 45-degree bend (Simo & Vu-Quoc's load levels, this
-code's converged tips) and the roll-up circle. A scene that is not a load case of the
-problem is refused, naming what differs, before anything changes.
+code's converged tips), the roll-up circle, Euler's column (its unstable mode counted past
+P_cr) and the statics of hinges. A scene that is not a case of the problem is refused,
+naming what differs, before anything changes.
 """
 
 import dataclasses
