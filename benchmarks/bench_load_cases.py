@@ -38,57 +38,22 @@ from common import load_average, machine, markdown_table, run_json  # noqa: E402
 SCENES = ("bend45", "report_chain", "three_link_arm", "long_chain")
 
 
-def scaled(scene: Any, factor: float) -> Any:
-    """``scene`` with every load and distributed force times ``factor``."""
-    loads = tuple(
-        dataclasses.replace(
-            ld,
-            force=tuple(factor * c for c in ld.force),
-            moment=tuple(factor * c for c in ld.moment),
-        )
-        for ld in scene.loads
-    )
-    beams = tuple(
-        dataclasses.replace(b, force_per_length=tuple(factor * c for c in b.force_per_length))
-        for b in scene.beams
-    )
-    return dataclasses.replace(scene, loads=loads, beams=beams)
-
-
-def stiffer(scene: Any, factor: float) -> Any:
-    """``scene`` with every section and spring stiffness times ``factor``."""
-    beams = tuple(
-        dataclasses.replace(
-            b,
-            section=dataclasses.replace(
-                b.section,
-                **{k: factor * getattr(b.section, k) for k in b.section.__dataclass_fields__},
-            ),
-        )
-        for b in scene.beams
-    )
-    keys = ("stiffness", "rotational_stiffness", "axial_stiffness")
-    joints = tuple(
-        dataclasses.replace(j, **{k: factor * getattr(j, k) for k in keys}) for j in scene.joints
-    )
-    supports = tuple(dataclasses.replace(s, stiffness=factor * s.stiffness) for s in scene.supports)
-    return dataclasses.replace(scene, beams=beams, joints=joints, supports=supports)
-
-
 def run(path: str, cases: int, repeat: int, vary: str) -> dict[str, Any]:
     """The three sweeps of the scene at ``path`` (serial), best of ``repeat``."""
     import numpy as np
 
     import fenicsbeam
+    from fenicsbeam.scene import scaled
     from fenicsbeam.solver import Solver, discretise, solve
 
     scene = fenicsbeam.load_scene(Path(path))
     if vary == "loads":
-        sweep = [scaled(scene, k / cases) for k in range(1, cases + 1)]
-        unloaded = scaled(scene, 0.0)
+        sweep = [scaled(scene, loads=k / cases) for k in range(1, cases + 1)]
+        unloaded = scaled(scene, loads=0.0)
     else:
-        sweep = [stiffer(scene, 2 - k / cases) for k in range(1, cases + 1)]
-        unloaded = scaled(stiffer(scene, 2.0), 0.0)
+        factors = [2 - k / cases for k in range(1, cases + 1)]
+        sweep = [scaled(scene, sections=f, springs=f) for f in factors]
+        unloaded = scaled(scene, loads=0.0, sections=2.0, springs=2.0)
     one_step = [
         dataclasses.replace(c, solver=dataclasses.replace(c.solver, steps=1)) for c in sweep
     ]

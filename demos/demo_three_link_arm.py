@@ -51,7 +51,7 @@ import fenicsbeam  # first: orders MPI ahead of the compiled bindings
 from fenicsbeam.geometry import cellwise
 from fenicsbeam.io import plot_chain
 from fenicsbeam.problem import BeamProblem
-from fenicsbeam.scene import Scene
+from fenicsbeam.scene import scaled
 from fenicsbeam.solver import Solver, discretise, jit_options
 
 comm = MPI.COMM_WORLD
@@ -65,20 +65,6 @@ springs = np.array([scene.supports[0].stiffness, *(j.stiffness for j in scene.jo
 lengths = np.array([np.linalg.norm(np.subtract(b.end, b.start)) for b in scene.beams])
 weights = np.array([b.force_per_length for b in scene.beams])  # f per link, (3, 3)
 payload = np.array(scene.loads[0].force)
-
-
-def stiffened(scene: Scene, factor: float) -> Scene:
-    """The same arm with every stiffness of every link multiplied by ``factor``."""
-    beams = tuple(
-        dataclasses.replace(
-            b,
-            section=dataclasses.replace(
-                b.section, **{k: factor * v for k, v in vars(b.section).items()}
-            ),
-        )
-        for b in scene.beams
-    )
-    return dataclasses.replace(scene, beams=beams)
 # -
 
 # ## The FE solution and its moments
@@ -154,7 +140,7 @@ for factor in (1.25, 1.5, 1.75, 2.0):
 # the links stiffened, from the straight arm as a fresh solve would
 stiff = {}
 for factor in (1e3, 1e4):
-    stiff_report = solver.resolve(stiffened(scene, factor))
+    stiff_report = solver.resolve(scaled(scene, sections=factor))
     assert stiff_report.converged, stiff_report.message
     stiff[factor] = arm_state(problem)
 # -

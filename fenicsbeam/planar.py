@@ -651,9 +651,7 @@ class PlanarProblem(ChainProblem):
         self._joint_end_map = self._joint_ends()
         self._terms = self.load_terms(self.scene)
         self._assign_loads()
-        for s in self.scene.supports:
-            if s.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+        self._assign_pivot_springs()
 
     def _assign_sections(self) -> None:
         sections = [b.section for b in self.scene.beams]
@@ -667,15 +665,9 @@ class PlanarProblem(ChainProblem):
 
     def _assign_springs(self) -> None:
         self._joints = [_planar_joint(j, self.plane) for j in self.scene.joints]
-        for site in self.beam_mesh.joints:
-            if site.vertex < 0:
-                continue
-            springs = self._joints[site.joint].springs
-            f = self._slot_data[site.slot]["springs"]
-            dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
-            f.x.array[dof * len(_SPRINGS) : (dof + 1) * len(_SPRINGS)] = [
-                springs.get(name, 0.0) for name in _SPRINGS
-            ]
+        self._write_sites(
+            "springs", lambda site: [self._joints[site.joint].springs.get(n, 0.0) for n in _SPRINGS]
+        )
 
     def _terms_of(self, load: Load) -> set[str]:
         if (load.beam, load.at) in self._joint_end_map:  # in the joint's integral

@@ -758,10 +758,7 @@ class ChainProblem:
         self.set_load_factor(self.current_load_factor)
         self._assign_sections()
         self._assign_springs()
-        self.pivot_stiffness.x.array[:] = 0.0
-        for sup in scene.supports:
-            if sup.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, sup.beam, sup.at, sup.stiffness)
+        self._assign_pivot_springs()
         for name in ("_springs0", "_pivot0", "_pivot_mask"):  # stiffen_rotations' base
             self.__dict__.pop(name, None)
 
@@ -813,13 +810,24 @@ class ChainProblem:
 
     def _assign_joint_loads(self) -> None:
         """Write :attr:`_joint_loads` into the slots' ``loads`` data (zero elsewhere)."""
+        self._write_sites("loads", lambda site: self._joint_loads.get(site.joint, 0.0))
+
+    def _write_sites(self, key: str, value: Callable[[Any], npt.ArrayLike]) -> None:
+        """Write ``value(site)`` at every joint site this rank has, in the slots' ``key``."""
         for site in self.beam_mesh.joints:
             if site.vertex < 0:
                 continue
-            f = self._slot_data[site.slot]["loads"]
+            f = self._slot_data[site.slot][key]
             bs = f.function_space.dofmap.bs
             dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
-            f.x.array[dof * bs : (dof + 1) * bs] = self._joint_loads.get(site.joint, 0.0)
+            f.x.array[dof * bs : (dof + 1) * bs] = value(site)
+
+    def _assign_pivot_springs(self) -> None:
+        """Write the pivots' spring stiffnesses of :attr:`scene` (zero elsewhere)."""
+        self.pivot_stiffness.x.array[:] = 0.0
+        for sup in self.scene.supports:
+            if sup.kind == "pivot":
+                self._at_vertex(self.pivot_stiffness, sup.beam, sup.at, sup.stiffness)
 
     def add_energy(self, term: ufl.Form) -> None:
         """Add an energy term (a UFL form of the groups' ``u``, ``q``, ``r``) before solving."""
@@ -928,9 +936,7 @@ class BeamProblem(ChainProblem):
         self._joint_end_map = self._joint_ends()
         self._terms = self.load_terms(self.scene)
         self._assign_loads()
-        for s in self.scene.supports:
-            if s.kind == "pivot":
-                self._at_vertex(self.pivot_stiffness, s.beam, s.at, s.stiffness)
+        self._assign_pivot_springs()
 
     def _assign_sections(self) -> None:
         bm, beams = self.beam_mesh, self.scene.beams
@@ -938,16 +944,12 @@ class BeamProblem(ChainProblem):
         cellwise(self.C_M, np.array([b.section.moment_stiffness() for b in beams])[bm.cell_beam])
 
     def _assign_springs(self) -> None:
-        for site in self.beam_mesh.joints:
-            if site.vertex < 0:
-                continue
+        def springs(site: Any) -> list[float]:
             joint = self.scene.joints[site.joint]
-            springs = KINDS[joint.kind].springs(joint)
-            f = self._slot_data[site.slot]["springs"]
-            dof = f.function_space.dofmap.list[self._slot_cells(site.slot)[site.vertex], 0]
-            f.x.array[dof * len(SPRINGS) : (dof + 1) * len(SPRINGS)] = [
-                springs.get(name, 0.0) for name in SPRINGS
-            ]
+            values = KINDS[joint.kind].springs(joint)
+            return [values.get(name, 0.0) for name in SPRINGS]
+
+        self._write_sites("springs", springs)
 
     def _terms_of(self, load: Load) -> set[str]:
         at_joint = (load.beam, load.at) in self._joint_end_map  # in the joint's integral

@@ -35,6 +35,7 @@ __all__ = [
     "check_scene",
     "load_scene",
     "parse_scene",
+    "scaled",
 ]
 
 Vector = tuple[float, float, float]
@@ -1019,6 +1020,49 @@ def check_case(old: Scene, new: Scene) -> None:
         if j.max_slide is not None:
             _positive(j.max_slide, where, "max_slide")
     check_scene(new)  # (a pivot spring at a joint)
+
+
+def scaled(
+    scene: Scene, *, loads: float = 1.0, sections: float = 1.0, springs: float = 1.0
+) -> Scene:
+    """``scene`` with its loads, sections or springs scaled: a case of its problem.
+
+    Args:
+        scene: the scene.
+        loads: factor of every point force and moment and every distributed force.
+        sections: factor of every beam's six section stiffnesses.
+        springs: factor of every joint's ``stiffness``, ``rotational_stiffness`` and
+            ``axial_stiffness`` and every support's ``stiffness``.
+
+    Returns:
+        A new scene (for :meth:`fenicsbeam.solver.Solver.resolve`, sweeps, parameter studies).
+
+    """
+    beams = tuple(
+        replace(
+            b,
+            force_per_length=_times(loads, b.force_per_length),
+            section=replace(
+                b.section, **{k: sections * getattr(b.section, k) for k in _SECTION_KEYS}
+            ),
+        )
+        for b in scene.beams
+    )
+    point = tuple(
+        replace(ld, force=_times(loads, ld.force), moment=_times(loads, ld.moment))
+        for ld in scene.loads
+    )
+    keys = ("stiffness", "rotational_stiffness", "axial_stiffness")
+    joints = tuple(replace(j, **{k: springs * getattr(j, k) for k in keys}) for j in scene.joints)
+    supports = tuple(replace(s, stiffness=springs * s.stiffness) for s in scene.supports)
+    return replace(scene, beams=beams, loads=point, joints=joints, supports=supports)
+
+
+_SECTION_KEYS = ("EA", "GA1", "GA2", "GJ", "EI1", "EI2")
+
+
+def _times(factor: float, v: Vector) -> Vector:
+    return (factor * v[0], factor * v[1], factor * v[2])
 
 
 def _finite_vector(value: Any, where: _Where, key: str) -> None:

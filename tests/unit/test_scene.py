@@ -1197,3 +1197,18 @@ def test_parse_scene_messages_have_no_positions() -> None:
     data = tomllib.loads(mark(TWO, "EA = 10\n", "EA = -1\n"))
     with pytest.raises(SceneError, match=r"^s: \[\[beam\]\] 'a': 'EA' must be > 0, got -1$"):
         parse_scene(data, source="s")
+
+
+def test_scaled_scales_loads_sections_and_springs():
+    from fenicsbeam.scene import check_case, scaled
+
+    scene = load_scene(MESHES / "three_link_arm.toml")
+    case = scaled(scene, loads=2.0, sections=3.0, springs=0.5)
+    check_case(scene, case)  # a case of the scene's problem
+    assert case.loads[0].force == tuple(2.0 * c for c in scene.loads[0].force)
+    assert case.beams[1].force_per_length == tuple(2.0 * c for c in scene.beams[1].force_per_length)
+    assert case.beams[2].section.EI1 == 3.0 * scene.beams[2].section.EI1
+    assert case.beams[0].section.GA2 == 3.0 * scene.beams[0].section.GA2
+    assert case.joints[1].stiffness == 0.5 * scene.joints[1].stiffness
+    assert case.supports[0].stiffness == 0.5 * scene.supports[0].stiffness
+    assert scaled(scene) == scene

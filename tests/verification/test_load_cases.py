@@ -18,27 +18,10 @@ from cases import bend45, cantilever, isotropic, straight_chain
 from test_bend45 import CONVERGED
 
 import fenicsbeam
-from fenicsbeam.scene import SceneError
+from fenicsbeam.scene import SceneError, scaled
 from fenicsbeam.solver import Solver, discretise, solve
 
 MESHES = Path(__file__).resolve().parents[2] / "meshes"
-
-
-def scaled(scene, factor):
-    """``scene`` with every load and distributed force times ``factor``."""
-    loads = tuple(
-        dataclasses.replace(
-            ld,
-            force=tuple(factor * c for c in ld.force),
-            moment=tuple(factor * c for c in ld.moment),
-        )
-        for ld in scene.loads
-    )
-    beams = tuple(
-        dataclasses.replace(b, force_per_length=tuple(factor * c for c in b.force_per_length))
-        for b in scene.beams
-    )
-    return dataclasses.replace(scene, loads=loads, beams=beams)
 
 
 def tips(problem, scene):
@@ -65,11 +48,11 @@ def test_bend_load_levels_against_converged_tips():
 def test_load_case_is_a_fresh_solve(name):
     """From the reference: a fresh solve's tips and iterations; continuation: its tips."""
     scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
-    solver = Solver(discretise(scaled(scene, 0.5)))
+    solver = Solver(discretise(scaled(scene, loads=0.5)))
     first = solver.solve()
     assert first.converged, first.message
     for factor in (1.0, 0.8):
-        case = scaled(scene, factor)
+        case = scaled(scene, loads=factor)
         problem, fresh = solve(case)
         assert fresh.converged, fresh.message
         expected = tips(problem, case)
@@ -80,7 +63,7 @@ def test_load_case_is_a_fresh_solve(name):
         assert report.newton_iterations == fresh.newton_iterations
         assert np.abs(tips(solver.problem, case) - expected).max() < 1e-12 * size
 
-        solver.resolve(scaled(scene, 0.5))
+        solver.resolve(scaled(scene, loads=0.5))
         report = solver.resolve(case, start="current")
         assert report.converged, report.message
         assert np.abs(tips(solver.problem, case) - expected).max() < 1e-9 * size
@@ -111,7 +94,7 @@ def test_rollup_by_continuation_closes_the_circle():
         exact = [math.sin(M) / M, (1 - math.cos(M)) / M, 0.0]
         path.append(np.linalg.norm(solver.problem.end_state("beam", "end")[0] - exact))
 
-    report = solver.resolve(scaled(half, 2.0), start="current", on_step=on_step)
+    report = solver.resolve(scaled(half, loads=2.0), start="current", on_step=on_step)
     assert report.converged, report.message
     assert len(path) == half.solver.steps and max(path) < 1e-7
     tip, frame = solver.problem.end_state("beam", "end")
@@ -129,7 +112,7 @@ def test_distributed_force_and_free_end_moment_change():
     solver = Solver(discretise(base))
     assert solver.solve().converged
     case = dataclasses.replace(
-        scaled(base, 1.5), loads=(dataclasses.replace(base.loads[0], force=(0.0, 0.0, 0.0)),)
+        scaled(base, loads=1.5), loads=(dataclasses.replace(base.loads[0], force=(0.0, 0.0, 0.0)),)
     )
     problem, fresh = solve(case)
     report = solver.resolve(case)
@@ -210,7 +193,7 @@ def test_failed_load_case_keeps_the_last_converged_step():
     solver = Solver(discretise(scene))
     assert solver.solve().converged
     case = dataclasses.replace(
-        scaled(scene, 5.0), solver=dataclasses.replace(scene.solver, steps=4, max_cuts=1)
+        scaled(scene, loads=5.0), solver=dataclasses.replace(scene.solver, steps=4, max_cuts=1)
     )
 
     def on_step(step):  # from the third step on, Newton may take one iteration only
@@ -221,12 +204,12 @@ def test_failed_load_case_keeps_the_last_converged_step():
     assert not report.converged and report.load_factor == 0.5
     assert "Newton failed at load factor 0.625 (last converged 0.5)" in report.message
     assert "after 1 step cuts: SNES DIVERGED_MAX_IT" in report.message
-    problem, fresh = solve(scaled(scene, 3.0))  # halfway from 1 to 5
+    problem, fresh = solve(scaled(scene, loads=3.0))  # halfway from 1 to 5
     assert fresh.converged
     expected = problem.end_state("beam", "end")[0]
     assert np.allclose(solver.problem.end_state("beam", "end")[0], expected, rtol=0, atol=1e-9)
     # the next load case starts afresh, with the scene's convergence test
-    report = solver.resolve(scaled(scene, 5.0))
+    report = solver.resolve(scaled(scene, loads=5.0))
     assert report.converged, report.message
 
 
@@ -245,7 +228,7 @@ def test_loads_at_a_joint_change(name, beam, load):
     base = dataclasses.replace(scene, loads=(*scene.loads, at_joint))
     solver = Solver(discretise(base))
     assert solver.solve().converged
-    case = dataclasses.replace(base, loads=(*scene.loads, scaled(base, -0.5).loads[-1]))
+    case = dataclasses.replace(base, loads=(*scene.loads, scaled(base, loads=-0.5).loads[-1]))
     problem, fresh = solve(case)
     assert fresh.converged, fresh.message
     report = solver.resolve(case)
@@ -286,26 +269,7 @@ def test_load_case_check_names_the_table_at_fault():
     for words, case in cases.items():
         with pytest.raises(SceneError, match=words):
             fenicsbeam.scene.check_case(scene, case)
-    fenicsbeam.scene.check_case(scene, scaled(scene, 3.0))  # a load case
-
-
-def stiffer(scene, factor):
-    """``scene`` with every section and spring stiffness times ``factor``."""
-    beams = tuple(
-        dataclasses.replace(
-            b,
-            section=dataclasses.replace(
-                b.section, **{k: factor * getattr(b.section, k) for k in ("EA", "EI1", "EI2")}
-            ),
-        )
-        for b in scene.beams
-    )
-    keys = ("stiffness", "rotational_stiffness", "axial_stiffness")
-    joints = tuple(
-        dataclasses.replace(j, **{k: factor * getattr(j, k) for k in keys}) for j in scene.joints
-    )
-    supports = tuple(dataclasses.replace(s, stiffness=factor * s.stiffness) for s in scene.supports)
-    return dataclasses.replace(scene, beams=beams, joints=joints, supports=supports)
+    fenicsbeam.scene.check_case(scene, scaled(scene, loads=3.0))  # a load case
 
 
 @pytest.mark.mpi
@@ -317,7 +281,7 @@ def test_stiffness_case_is_a_fresh_solve(name):
     scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
     solver = Solver(discretise(scene))
     assert solver.solve().converged
-    case = stiffer(scene, 0.7)
+    case = scaled(scene, sections=0.7, springs=0.7)
     joints = tuple(
         dataclasses.replace(j, max_slide=0.05) if j.max_slide is not None else j
         for j in case.joints
@@ -378,14 +342,14 @@ def test_arc_length_and_stability_cases():
     and by continuation; a case's steps count the unstable modes."""
     scene = bend45(P=600.0, elements=16)
     arc = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, path="arclength"))
-    solver = Solver(discretise(scaled(arc, 0.5)))
+    solver = Solver(discretise(scaled(arc, loads=0.5)))
     assert solver.solve().converged
     for start in ("reference", "current"):
         report = solver.resolve(arc, start=start)
         assert report.converged, report.message
         tip = solver.problem.end_state("bend", "end")[0]
         assert np.linalg.norm(tip - CONVERGED[600.0]) / np.linalg.norm(CONVERGED[600.0]) < 3e-6
-        solver.resolve(scaled(arc, 0.5))
+        solver.resolve(scaled(arc, loads=0.5))
     # Euler's column (tests/verification/test_stability.py) from 0.5 to 1.5 P_cr by
     # continuation: no unstable mode below P_cr, one above, one bifurcation on the way
     from test_stability import column
