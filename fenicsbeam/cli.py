@@ -28,7 +28,7 @@ _DESCRIPTION = """\
 Static equilibrium of chains of geometrically exact 3D beams and joints (FEniCSx).
 
   fenicsbeam solve SCENE.toml [...] [--output DIR] [--fields [xdmf|vtx]] [--plot]
-  fenicsbeam check SCENE.toml        validate only
+  fenicsbeam check SCENE.toml [...]  validate only
   fenicsbeam plot RESULT.json        pictures of a saved result
   fenicsbeam demo [NAME]             run (or list) the demos
 
@@ -66,6 +66,8 @@ _CHECK_EPILOG = """\
 Parses and validates the scene (keys, values, joint graph, supports, geometry and mesh
 files) without building any mesh, and prints one line: beams, joints by kind, supports,
 loads, degree, load steps and the number of unknowns.
+
+Several files: one line each, every bad one reported.
 
 exit codes: 0 valid; 2 not (one line 'error: FILE:LINE: ...' naming the key at fault)."""
 
@@ -124,12 +126,15 @@ def scene_line(scene: Scene) -> str:
 
 
 def _check(args: argparse.Namespace) -> int:
-    try:
-        scene = load_scene(args.scene)
-    except SceneError as e:
-        return _error(str(e))
-    print(scene_line(scene))
-    return 0
+    code = 0
+    for path in args.scene:  # every file, each bad one with its line
+        try:
+            scene = load_scene(path)
+        except SceneError as e:
+            code = _error(str(e))
+            continue
+        print(scene_line(scene))
+    return code
 
 
 def _solve(args: argparse.Namespace) -> int:
@@ -413,7 +418,7 @@ def parser() -> argparse.ArgumentParser:
         "check", help="validate a scene without solving", epilog=_CHECK_EPILOG,
         description="Validate a scene file.", formatter_class=raw,
     )  # fmt: skip
-    check.add_argument("scene", type=Path, help="scene file (TOML)")
+    check.add_argument("scene", type=Path, nargs="+", help="scene file (TOML); several: each")
     check.set_defaults(run=_check)
 
     plot = sub.add_parser(

@@ -212,6 +212,11 @@ def test_check_validates_without_dolfinx(tmp_path):
     assert result.returncode == 2
     assert result.stderr.startswith(f"error: {bad}:") and len(result.stderr.splitlines()) == 1
     assert "'hinge'" in result.stderr
+    # several files: a line for each, every bad one reported
+    result = run("check", str(bad), str(scene), str(bad), cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stdout.startswith(f"{scene}: 2 beams") and len(result.stdout.splitlines()) == 1
+    assert len(result.stderr.splitlines()) == 2
 
 
 def test_check_counts_the_unknowns_of_the_discretisation():
