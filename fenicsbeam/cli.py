@@ -154,13 +154,15 @@ def _solve(args: argparse.Namespace) -> int:
         return _error(f"--fields {args.fields}: this DOLFINx has no ADIOS2; use --fields xdmf")
     several = len(scenes) > 1
     stems = [Path(path).stem for path in args.scene]
+    message = ""
     if several and args.json is not None:
-        return _error("--json FILE takes one scene; with several, --output DIR writes "
-                      "DIR/<scene>/summary.json")  # fmt: skip
-    if len(set(stems)) < len(stems):
-        twice = sorted({stem for stem in stems if stems.count(stem) > 1})
-        return _error(f"scene files named alike ({', '.join(twice)}): their outputs would "
-                      "collide; rename one")  # fmt: skip
+        message = "--json FILE takes one scene; with several, --output DIR writes "
+        message += "DIR/<scene>/summary.json"
+    elif len(set(stems)) < len(stems):
+        twice = ", ".join(sorted({stem for stem in stems if stems.count(stem) > 1}))
+        message = f"scene files named alike ({twice}): their outputs would collide; rename one"
+    if message:
+        return _error(message) if comm.rank == 0 else 2
     base = args.output if args.output is not None else Path()
     solver: Any = None
     worst = 0
