@@ -105,13 +105,9 @@ def test_metres_and_millimetres_give_the_same_answer():
     assert np.linalg.norm(tips[0] - tips[1]) / np.linalg.norm(tips[0]) < 1e-10
 
 
-@pytest.mark.mpi
-@pytest.mark.parametrize("kappa", [0.0, 1e-8])
-def test_free_hinge_aligns_the_link_with_the_force(kappa):
-    """Zero (or 1e-8 EI/L) hinge stiffness and a transverse tip force: an equilibrium exists
-    (the link turns to carry the force axially, almost no moment at the hinge) and is found,
-    by continuation from stiffened hinges."""
-    scene = straight_chain(
+def hinged_link(kappa: float) -> Scene:
+    """A clamped link and a second one on a hinge of stiffness kappa, a transverse tip force."""
+    return straight_chain(
         lengths=[1.0, 1.0],
         elements=4,
         section=isotropic(EI=1.0, EA=1e4),
@@ -119,7 +115,15 @@ def test_free_hinge_aligns_the_link_with_the_force(kappa):
         stiffness=kappa,
         force=(0.0, 0.5, 0.0),
     )
-    problem, report = solve(scene)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("kappa", [0.0, 1e-8])
+def test_free_hinge_aligns_the_link_with_the_force(kappa):
+    """Zero (or 1e-8 EI/L) hinge stiffness and a transverse tip force: an equilibrium exists
+    (the link turns to carry the force axially, almost no moment at the hinge) and is found,
+    by continuation from stiffened hinges."""
+    problem, report = solve(hinged_link(kappa))
     assert report.converged, report.message
     state = problem.joint_state("j0")
     tip, _ = problem.end_state("b1", "end")
@@ -142,14 +146,7 @@ def test_soft_hinge_finds_the_stable_branch_in_every_formulation(kappa):
     with the link along the force; the planar problems give the 3D answer."""
     tips = {}
     for formulation in ("3d", "planar", "planar-angle", "planar-quaternion"):
-        scene = straight_chain(
-            lengths=[1.0, 1.0],
-            elements=4,
-            section=isotropic(EI=1.0, EA=1e4),
-            kinds=["revolute"],
-            stiffness=kappa,
-            force=(0.0, 0.5, 0.0),
-        )
+        scene = hinged_link(kappa)
         options = SolverOptions(degree=2, steps=5, formulation=formulation)
         problem, report = solve(
             Scene(scene.beams, scene.supports, scene.loads, scene.joints, options)
