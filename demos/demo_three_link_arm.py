@@ -38,7 +38,6 @@
 
 # +
 import dataclasses
-import time
 from pathlib import Path
 
 from mpi4py import MPI
@@ -52,7 +51,7 @@ from fenicsbeam.geometry import cellwise
 from fenicsbeam.io import plot_chain
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import scaled
-from fenicsbeam.solver import Solver, discretise, jit_options
+from fenicsbeam.solver import jit_options, set_up
 
 comm = MPI.COMM_WORLD
 here = Path(__file__).resolve().parent
@@ -116,12 +115,9 @@ def arm_state(problem: BeamProblem, payload: np.ndarray = payload) -> dict[str, 
     }
 
 
-start = time.perf_counter()
-solver = Solver(discretise(scene, comm))
+solver = set_up(scene, comm)  # (a Solver: `solve` is set_up, then solver.solve())
 problem = solver.problem
-setup = time.perf_counter() - start - solver.timings["compile"]
 report = solver.solve()
-report.timings["setup"] = setup  # (as `solve` counts it: discretise and Solver)
 flexible = arm_state(problem)
 out = Path("output") / "three_link_arm.png"
 out.parent.mkdir(exist_ok=True)

@@ -13,7 +13,6 @@ import runpy
 import signal
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -192,7 +191,7 @@ def _solve_one(
     comm.barrier()
 
     from fenicsbeam.results import Recorder, summary
-    from fenicsbeam.solver import LoadStep, Solver, discretise
+    from fenicsbeam.solver import LoadStep, set_up
 
     interrupt = _Interrupt(comm)
 
@@ -233,14 +232,8 @@ def _solve_one(
                 start = "current" if args.continuation else "reference"
                 report = solver.resolve(scene, start=start, on_step=on_step)
             else:
-                t0 = time.perf_counter()
-                problem = discretise(scene, comm)
-                if recorder is not None:
-                    recorder.attach(problem)
-                solver = Solver(problem)
-                setup = time.perf_counter() - t0 - solver.timings["compile"]
+                solver = set_up(scene, comm, extend=None if recorder is None else recorder.attach)
                 report = solver.solve(on_step)
-                report.timings["setup"] = setup
     except SceneError as e:
         return (_error(str(e)) if comm.rank == 0 else 2), None
     except (KeyboardInterrupt, _Stop) as stop:

@@ -633,7 +633,7 @@ class PlanarProblem(ChainProblem):
     def _define_data(self) -> None:
         """Cellwise section data and loads in the plane; vertex-valued point loads."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
-        nu = self._section_normals = self.plane.section_normals
+        nu = self.plane.section_normals
         DG0 = dolfinx.fem.functionspace(msh, ("DG", 0, (3,)))
         DG0_2 = dolfinx.fem.functionspace(msh, ("DG", 0, (2,)))
         #: (GA_t, EA, EI_n): shear, axial and bending stiffness in the plane
@@ -658,7 +658,7 @@ class PlanarProblem(ChainProblem):
         C = np.array(
             [
                 (s.GA1 * v[1] ** 2 + s.GA2 * v[0] ** 2, s.EA, s.EI1 * v[0] ** 2 + s.EI2 * v[1] ** 2)
-                for s, v in zip(sections, self._section_normals, strict=True)
+                for s, v in zip(sections, self.plane.section_normals, strict=True)
             ]
         )
         cellwise(self.C, C[self.beam_mesh.cell_beam])
@@ -681,7 +681,7 @@ class PlanarProblem(ChainProblem):
         (A case of a planar problem stays planar.)
         """
         n = self.plane.normal
-        for j, (b, nu) in enumerate(zip(scene.beams, self._section_normals, strict=True)):
+        for j, (b, nu) in enumerate(zip(scene.beams, self.plane.section_normals, strict=True)):
             why = _off_principal(b.section, float(nu[0]), float(nu[1]))
             if why is not None:
                 raise SceneError(

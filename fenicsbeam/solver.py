@@ -36,7 +36,7 @@ from fenicsbeam.reduced import HalfAngleNewton
 from fenicsbeam.scene import Scene
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
-__all__ = ["LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "solve"]
+__all__ = ["LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "set_up", "solve"]
 
 _counter = itertools.count()
 
@@ -753,6 +753,31 @@ def discretise(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamProblem:
     return problem  # (the same public interface)
 
 
+def set_up(
+    scene: Scene,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    *,
+    extend: Callable[[BeamProblem], None] | None = None,
+) -> Solver:
+    """The solver of ``scene``'s problem, ready to solve it or its cases (collective).
+
+    ``timings["setup"]`` counts :func:`discretise`, ``extend`` and the solver's set-up, the
+    JIT aside (``timings["compile"]``); its reports carry both.
+
+    Args:
+        scene: the description.
+        comm: the communicator to distribute the beams over.
+        extend: may add energies to the problem before the forms are compiled.
+    """
+    t0 = time.perf_counter()
+    problem = discretise(scene, comm)
+    if extend is not None:
+        extend(problem)
+    solver = Solver(problem)
+    solver.timings["setup"] = time.perf_counter() - t0 - solver.timings["compile"]
+    return solver
+
+
 def solve(
     scene: Scene,
     comm: MPI.Comm = MPI.COMM_WORLD,
@@ -760,7 +785,7 @@ def solve(
     extend: Callable[[BeamProblem], None] | None = None,
     on_step: Callable[[LoadStep], None] | None = None,
 ) -> tuple[BeamProblem, SolveReport]:
-    """Discretise and solve ``scene``.
+    """Discretise and solve ``scene`` (:func:`set_up`, then :meth:`Solver.solve`).
 
     Args:
         scene: the description.
@@ -768,12 +793,5 @@ def solve(
         extend: may add energies to the problem before the forms are compiled.
         on_step: called after each converged load step.
     """
-    t0 = time.perf_counter()
-    problem = discretise(scene, comm)
-    if extend is not None:
-        extend(problem)
-    solver = Solver(problem)
-    setup = time.perf_counter() - t0 - solver.timings["compile"]
-    report = solver.solve(on_step)
-    report.timings["setup"] = setup
-    return problem, report
+    solver = set_up(scene, comm, extend=extend)
+    return solver.problem, solver.solve(on_step)
