@@ -30,10 +30,10 @@ assembly (SNESJacobianEval), LU factorisation (PCSetUp) and triangular solves (K
 The cold JIT of a form set (case, degree: each case at P2 by default, ``--jit all`` for
 every degree, about 2 min more) is timed once in a subprocess with an empty cache. Tables
 (markdown) go to stdout, the plot and the raw numbers to ``output/benchmarks/``. With
-``--peers``, ``benchmarks/peers/run.py``'s ``peer_results`` adds other codes (elastica and
-bend45) and the run-time ratios at equal error. The time to reach an error is the least time
-at which a code gave that error or less (``common.interpolate_time``): a run's, or
-interpolated in log-log between two runs that bracket it; the same rule for every code.
+``--peers``, ``benchmarks/peers/run.py``'s ``peer_results`` adds other codes (elastica,
+bend45 and helix) and the run-time ratios at equal error. The time to reach an error is the
+least time at which a code gave that error or less (``common.interpolate_time``): a run's,
+or interpolated in log-log between two runs that bracket it; the same rule for every code.
 """
 
 from __future__ import annotations
@@ -436,7 +436,7 @@ def peer_points(args: argparse.Namespace, refs: dict[str, Any]) -> tuple[list[di
     except ImportError as e:
         return [], f"peers skipped: benchmarks/peers/run.py not importable ({e})"
     points = []
-    for case in ("bend45", "elastica"):
+    for case in ("bend45", "elastica", "helix"):
         if case not in args.cases:
             continue
         counts = CASES[case].quick[1] if args.quick else CASES[case].elements[1]

@@ -20,6 +20,13 @@ Cases, with the section data of ``tests/verification/cases.py``:
 * ``elastica``: cantilever of length 1 along x, EI = 1, EA = GA = 1e7, dead tip force P along
   y (P L^2 / EI = 10 by default). 2D ``ObjectBeamGeometricallyExact2D`` on
   ``NodeRigidBody2D`` (``--order 2``: the three-node quadratic element; 1: two-node linear).
+* ``helix``: cantilever of length 1 along x, EI = GJ = 1, EA = GA = 1e4, rolled up by a dead
+  tip moment M = 4 pi EI / L about z (two turns) with a dead tip force ``--load`` EI / L^2
+  along z (2 by default): a 3D helix, rotations past 2 pi. 3D
+  ``ObjectBeamGeometricallyExact`` as for the bend. The dead moment's generalised force
+  depends on the rotation coordinates: its Jacobian is computed (``computeLoadsJacobian``;
+  without it Newton stalls near a tenth of the load). Tait-Bryan angles (``--nodes Rxyz``)
+  and Euler parameters give the same tips; the angles take a tenth of the iterations.
 
 The clamp is a ``GenericJoint`` (3D) or three ``CoordinateConstraint`` (2D) to the ground.
 Solver: ``MainSolverStatic``, ``--steps`` equal load steps (Exudyn cuts a step whose Newton
@@ -44,15 +51,17 @@ __all__ = ["BEND", "ELASTICA", "main", "solve"]
 # Section data of tests/verification/cases.py (BEND_SECTION, isotropic(EI=1, EA=1e7)).
 BEND = {"radius": 100.0, "EA": 1e7, "GA": 5e6 * 5 / 6, "GJ": 833_333.3, "EI": 833_333.3}
 ELASTICA = {"length": 1.0, "EA": 1e7, "GA": 1e7, "EI": 1.0}
+# isotropic() of tests/verification/cases.py, as bench_work_precision.py's helix uses it.
+HELIX = {"length": 1.0, "EA": 1e4, "GA": 1e4, "GJ": 1.0, "EI": 1.0, "moment": 4 * math.pi}
 
 
-def _bend(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
-    """Nodes on the arc, ``elements`` 3D beams, clamp, tip force; returns the tip node."""
-    radius = BEND["radius"]
+def _beam3d(
+    mbs: Any, frames: list[tuple[list[float], float]], length: float, data: dict[str, float],
+    nodes_kind: str,
+) -> list[int]:  # fmt: skip
+    """Nodes at ``frames`` (position, turn about z), 3D beams of ``length``, clamp at the first."""
     nodes = []
-    for i in range(elements + 1):
-        phi = math.pi / 4 * i / elements
-        position = [radius * math.sin(phi), radius * (1 - math.cos(phi)), 0.0]
+    for position, phi in frames:
         if nodes_kind == "Rxyz":  # Tait-Bryan angles: no constraint equation (1, 2, 3 = z, y, x)
             node = eii.NodeRigidBodyRxyz(referenceCoordinates=position + [0.0, 0.0, phi])
         else:  # Euler parameters, one algebraic equation per node
@@ -62,12 +71,11 @@ def _bend(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
         nodes.append(mbs.AddNode(node))
     section = exu.BeamSection()
     # (n, m) = C (strain, curvature) in the section frame: x along the beam, y, z across;
-    # Exudyn's order is EA, GA_y, GA_z, GJ, EI_y, EI_z (the bend's section is isotropic).
+    # Exudyn's order is EA, GA_y, GA_z, GJ, EI_y, EI_z (the sections here are isotropic).
     section.stiffnessMatrix = np.diag(
-        [BEND["EA"], BEND["GA"], BEND["GA"], BEND["GJ"], BEND["EI"], BEND["EI"]]
+        [data["EA"], data["GA"], data["GA"], data["GJ"], data["EI"], data["EI"]]
     )
-    length = radius * math.pi / 4 / elements  # arc length of an element
-    for i in range(elements):
+    for i in range(len(nodes) - 1):
         mbs.AddObject(
             eii.ObjectBeamGeometricallyExact(
                 nodeNumbers=[nodes[i], nodes[i + 1]], length=length, sectionData=section
@@ -76,8 +84,31 @@ def _bend(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
     ground = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=mbs.AddNode(eii.NodePointGround())))
     start = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=nodes[0]))
     mbs.AddObject(eii.GenericJoint(markerNumbers=[ground, start]))
+    return nodes
+
+
+def _bend(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
+    """Nodes on the arc, ``elements`` 3D beams, clamp, tip force; returns the tip node."""
+    radius = BEND["radius"]
+    frames = []
+    for i in range(elements + 1):
+        phi = math.pi / 4 * i / elements
+        frames.append(([radius * math.sin(phi), radius * (1 - math.cos(phi)), 0.0], phi))
+    length = radius * math.pi / 4 / elements  # arc length of an element
+    nodes = _beam3d(mbs, frames, length, BEND, nodes_kind)
     tip = mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=nodes[-1]))
     mbs.AddLoad(eii.LoadForceVector(markerNumber=tip, loadVector=[0.0, 0.0, load]))
+    return nodes[-1]
+
+
+def _helix(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
+    """Nodes along x, ``elements`` 3D beams, clamp, dead tip moment about z and force along z."""
+    h = HELIX["length"] / elements
+    frames = [([h * i, 0.0, 0.0], 0.0) for i in range(elements + 1)]
+    nodes = _beam3d(mbs, frames, h, HELIX, nodes_kind)
+    tip = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=nodes[-1]))
+    mbs.AddLoad(eii.LoadForceVector(markerNumber=tip, loadVector=[0.0, 0.0, load]))
+    mbs.AddLoad(eii.LoadTorqueVector(markerNumber=tip, loadVector=[0.0, 0.0, HELIX["moment"]]))
     return nodes[-1]
 
 
@@ -129,14 +160,16 @@ def solve(
     load: float,
     tol: float = 1e-10,
     order: int = 2,
-    nodes_kind: str = "Rxyz",
+    nodes_kind: str | None = None,
 ) -> dict[str, Any]:
     """Build and solve one model; returns tip, timings and Newton counts."""
     t0 = time.perf_counter()
     container = exu.SystemContainer()
     mbs = container.AddSystem()
     if case == "bend45":
-        tip_node = _bend(mbs, elements, load, nodes_kind)
+        tip_node = _bend(mbs, elements, load, nodes_kind or "Rxyz")
+    elif case == "helix":
+        tip_node = _helix(mbs, elements, load, nodes_kind or "Rxyz")
     else:
         tip_node = _elastica(mbs, elements, load, order)
     mbs.Assemble()
@@ -152,7 +185,9 @@ def solve(
     settings.staticSolver.newton.relativeTolerance = tol
     settings.staticSolver.newton.absoluteTolerance = tol
     settings.staticSolver.newton.adaptInitialResidual = False
-    settings.staticSolver.computeLoadsJacobian = False  # dead loads: their Jacobian is zero
+    # dead forces: their Jacobian is zero; a dead moment's is not (its generalised force
+    # depends on the rotation coordinates)
+    settings.staticSolver.computeLoadsJacobian = case == "helix"
     settings.staticSolver.verboseMode = 0
     settings.solution.file.write = False
     solver = exu.MainSolverStatic()
@@ -172,16 +207,22 @@ def solve(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--case", choices=("bend45", "elastica"), required=True)
+    parser.add_argument("--case", choices=("bend45", "elastica", "helix"), required=True)
     parser.add_argument("--elements", type=int, required=True)
-    parser.add_argument("--steps", type=int, help="load steps (default: bend45 10, elastica 2)")
-    parser.add_argument("--load", type=float, help="tip force (default: bend45 600, elastica 10)")
+    parser.add_argument(
+        "--steps", type=int, help="load steps (default: bend45 10, elastica 2, helix 20)"
+    )
+    parser.add_argument(
+        "--load", type=float, help="tip force (default: bend45 600, elastica 10, helix 2)"
+    )
     parser.add_argument("--tol", type=float, default=1e-10, help="Newton increment tolerance")
     parser.add_argument("--order", type=int, choices=(1, 2), default=2, help="elastica element")
-    parser.add_argument("--nodes", choices=("Rxyz", "EP"), default="Rxyz", help="bend45 nodes")
+    parser.add_argument(
+        "--nodes", choices=("Rxyz", "EP"), help="3D nodes (default Rxyz: Tait-Bryan angles)"
+    )
     parser.add_argument("--repeat", type=int, default=3, help="fresh solves; best time kept")
     args = parser.parse_args()
-    defaults = {"bend45": (10, 600.0), "elastica": (2, 10.0)}[args.case]
+    defaults = {"bend45": (10, 600.0), "elastica": (2, 10.0), "helix": (20, 2.0)}[args.case]
     steps = args.steps or defaults[0]
     load = defaults[1] if args.load is None else args.load
     runs = [
@@ -197,10 +238,11 @@ def main() -> None:
         for _ in range(max(args.repeat, 1))
     ]
     best = min(runs, key=lambda r: r["time_s"])
+    nodes = args.nodes or "Rxyz"
     element = (
-        f"ObjectBeamGeometricallyExact on NodeRigidBody{args.nodes}"
-        if args.case == "bend45"
-        else f"ObjectBeamGeometricallyExact2D, {args.order + 1} nodes"
+        f"ObjectBeamGeometricallyExact2D, {args.order + 1} nodes"
+        if args.case == "elastica"
+        else f"ObjectBeamGeometricallyExact on NodeRigidBody{nodes}"
     )
     result = {
         "tip": best["tip"],

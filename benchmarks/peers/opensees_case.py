@@ -24,6 +24,9 @@ data are those of ``tests/verification/cases.py`` exactly.
   clamped start, centre (0, 100, 0)), dead tip force P along z; ``vecxz`` = z.
 * ``elastica``: 2D (3 dof per node), length 1 along x, EI = 1, EA = GA = 1e7, dead tip force
   P along y (P L^2 / EI = 10 by default).
+* ``helix``: 3D, length 1 along x, EI = GJ = 1, EA = GA = 1e4, rolled up by a dead tip moment
+  M = 4 pi EI / L about z (two turns) with a dead tip force ``--load`` EI / L^2 along z (2 by
+  default); ``vecxz`` = z.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ __all__ = ["BEND", "ELASTICA", "main", "solve"]
 # Section data of tests/verification/cases.py (BEND_SECTION, isotropic(EI=1, EA=1e7)).
 BEND = {"radius": 100.0, "EA": 1e7, "GA": 5e6 * 5 / 6, "GJ": 833_333.3, "EI": 833_333.3}
 ELASTICA = {"length": 1.0, "EA": 1e7, "GA": 1e7, "EI": 1.0}
+# isotropic() of tests/verification/cases.py, as bench_work_precision.py's helix uses it.
+HELIX = {"length": 1.0, "EA": 1e4, "GA": 1e4, "GJ": 1.0, "EI": 1.0, "moment": 4 * math.pi}
 
 
 def _bend(elements: int, load: float, shear: bool) -> int:
@@ -53,6 +58,20 @@ def _bend(elements: int, load: float, shear: bool) -> int:
     ops.fix(1, 1, 1, 1, 1, 1, 1)
     ea, ei, gj, ga = BEND["EA"], BEND["EI"], BEND["GJ"], BEND["GA"]
     # section Elastic tag E A Iz Iy G J <alphaY alphaZ>: shear stiffness G alpha A = GA.
+    extra = [ga / ea, ga / ea] if shear else []
+    ops.section("Elastic", 1, 1.0, ea, ei, ei, 1.0, gj, *extra)
+    ops.geomTransf("Corotational", 1, 0.0, 0.0, 1.0)
+    return elements + 1
+
+
+def _helix(elements: int, load: float, shear: bool) -> int:
+    """3D nodes along x, the section and the clamp; returns the tip node."""
+    ops.model("basic", "-ndm", 3, "-ndf", 6)
+    length = HELIX["length"]
+    for i in range(elements + 1):
+        ops.node(i + 1, length * i / elements, 0.0, 0.0)
+    ops.fix(1, 1, 1, 1, 1, 1, 1)
+    ea, ei, gj, ga = HELIX["EA"], HELIX["EI"], HELIX["GJ"], HELIX["GA"]
     extra = [ga / ea, ga / ea] if shear else []
     ops.section("Elastic", 1, 1.0, ea, ei, ei, 1.0, gj, *extra)
     ops.geomTransf("Corotational", 1, 0.0, 0.0, 1.0)
@@ -89,7 +108,7 @@ def solve(
     """Build and solve one model; returns tip, timings and Newton counts."""
     t0 = time.perf_counter()
     ops.wipe()
-    build = _bend if case == "bend45" else _elastica
+    build = {"bend45": _bend, "helix": _helix, "elastica": _elastica}[case]
     tip = build(elements, load, shear)
     ops.beamIntegration("Lobatto", 1, 1, points)
     for e in range(elements):
@@ -98,6 +117,8 @@ def solve(
     ops.pattern("Plain", 1, 1)
     if case == "bend45":
         ops.load(tip, 0.0, 0.0, load, 0.0, 0.0, 0.0)
+    elif case == "helix":
+        ops.load(tip, 0.0, 0.0, load, 0.0, 0.0, HELIX["moment"])
     else:
         ops.load(tip, 0.0, load, 0.0)
     ops.constraints("Plain")
@@ -126,7 +147,7 @@ def solve(
             converged = False
             break
     t2 = time.perf_counter()
-    dim = 3 if case == "bend45" else 2
+    dim = 2 if case == "elastica" else 3
     position = [c + d for c, d in zip(ops.nodeCoord(tip), ops.nodeDisp(tip)[:dim], strict=True)]
     ops.wipe()
     return {
@@ -142,17 +163,21 @@ def solve(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--case", choices=("bend45", "elastica"), required=True)
+    parser.add_argument("--case", choices=("bend45", "elastica", "helix"), required=True)
     parser.add_argument("--elements", type=int, required=True)
-    parser.add_argument("--steps", type=int, help="load steps (default: bend45 6, elastica 2)")
-    parser.add_argument("--load", type=float, help="tip force (default: bend45 600, elastica 10)")
+    parser.add_argument(
+        "--steps", type=int, help="load steps (default: bend45 6, elastica 2, helix 20)"
+    )
+    parser.add_argument(
+        "--load", type=float, help="tip force (default: bend45 600, elastica 10, helix 2)"
+    )
     parser.add_argument("--points", type=int, default=3, help="Lobatto points per element")
     parser.add_argument("--no-shear", action="store_true", help="section without shear areas")
     parser.add_argument("--tol", type=float, default=1e-10, help="NormDispIncr tolerance")
     parser.add_argument("--system", default="BandGeneral", help="BandGeneral, UmfPack ...")
     parser.add_argument("--repeat", type=int, default=3, help="fresh solves; best time kept")
     args = parser.parse_args()
-    defaults = {"bend45": (6, 600.0), "elastica": (2, 10.0)}[args.case]
+    defaults = {"bend45": (6, 600.0), "elastica": (2, 10.0), "helix": (20, 2.0)}[args.case]
     steps = args.steps or defaults[0]
     load = defaults[1] if args.load is None else args.load
     runs = [

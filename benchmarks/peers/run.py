@@ -19,6 +19,9 @@ References:
   shearable), by shooting (RK4 with Richardson extrapolation). It differs from the
   inextensible elliptic-integral elastica (``tests/verification/references.py``) by ~1e-6
   relative, the stretch and shear; ``error_closed_form`` is the error against the latter.
+* ``helix``: this code's converged tip for the roll-up (256 P3 elements, estimated error
+  1e-12 of L), stored in ``benchmarks/work_precision_reference.json`` with the command that
+  made it.
 
 Other benchmarks import :func:`peer_results`.
 """
@@ -125,14 +128,19 @@ def _closed_form_tip(alpha: float) -> tuple[float, float, float]:
 
 
 def reference_tip(case: str, load: float | None = None) -> tuple[float, float, float]:
-    """The reference tip of a case: bend45 (P = 600 only) or elastica (P L^2 / EI = load)."""
-    if case == "bend45":
-        if load not in (None, 600.0):
-            raise ValueError(f"case 'bend45': a reference tip for load {load} is not stored")
-        return BEND45_TIP
+    """The reference tip of a case: bend45 (P = 600 only), elastica (P L^2 / EI = load), helix."""
+    if case in ("bend45", "helix"):
+        stored = {"bend45": 600.0, "helix": 2.0}[case]
+        if load not in (None, stored):
+            raise ValueError(f"case {case!r}: a reference tip for load {load} is not stored")
+        if case == "bend45":
+            return BEND45_TIP
+        references = json.loads((ROOT / "benchmarks" / "work_precision_reference.json").read_text())
+        x, y, z = references["helix"]["tip"]
+        return x, y, z
     if case == "elastica":
         return reissner_elastica_tip(10.0 if load is None else float(load))
-    raise ValueError(f"case {case!r}: expected 'bend45' or 'elastica'")
+    raise ValueError(f"case {case!r}: expected 'bend45', 'elastica' or 'helix'")
 
 
 def _relative(tip: Sequence[float], ref: Sequence[float]) -> float:
@@ -163,12 +171,12 @@ def peer_results(
     """Solve a case with each available peer for each element count.
 
     Args:
-        case: ``"bend45"`` or ``"elastica"``.
+        case: ``"bend45"``, ``"elastica"`` or ``"helix"``.
         elements_list: element counts.
         peers: which of :data:`PEERS`; one whose environment is missing is skipped (message
             on stderr).
         steps: load steps (default: each script's own).
-        load: tip force (default: bend45 600, elastica 10).
+        load: tip force (default: bend45 600, elastica 10, helix 2).
         repeat: fresh models solved per point; the best solve time is kept.
         extra: more command-line options per peer, e.g. ``{"opensees": ["--no-shear"]}``.
         timeout: seconds per point.
@@ -230,7 +238,7 @@ def table(points: Sequence[dict[str, Any]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--cases", nargs="+", default=["bend45", "elastica"])
+    parser.add_argument("--cases", nargs="+", default=["bend45", "elastica", "helix"])
     parser.add_argument("--elements", nargs="+", type=int, default=[8, 16, 32, 64, 128])
     parser.add_argument("--peers", nargs="+", default=list(PEERS), choices=list(PEERS))
     parser.add_argument("--steps", type=int, help="load steps (default: each script's own)")
