@@ -48,34 +48,33 @@ ELASTICA = {"length": 1.0, "EA": 1e7, "GA": 1e7, "EI": 1.0}
 HELIX = {"length": 1.0, "EA": 1e4, "GA": 1e4, "GJ": 1.0, "EI": 1.0, "moment": 4 * math.pi}
 
 
-def _bend(elements: int, load: float, shear: bool) -> int:
-    """3D nodes on the arc, the section, the elements and the tip force; returns the tip node."""
+def _beam3d(nodes: list[tuple[float, float, float]], data: dict[str, float], shear: bool) -> int:
+    """3D nodes, the clamp at the first, the section and ``vecxz`` = z; returns the last node."""
     ops.model("basic", "-ndm", 3, "-ndf", 6)
-    radius = BEND["radius"]
-    for i in range(elements + 1):
-        phi = math.pi / 4 * i / elements
-        ops.node(i + 1, radius * math.sin(phi), radius * (1 - math.cos(phi)), 0.0)
+    for i, position in enumerate(nodes):
+        ops.node(i + 1, *position)
     ops.fix(1, 1, 1, 1, 1, 1, 1)
-    ea, ei, gj, ga = BEND["EA"], BEND["EI"], BEND["GJ"], BEND["GA"]
+    ea, ei, gj, ga = data["EA"], data["EI"], data["GJ"], data["GA"]
     # section Elastic tag E A Iz Iy G J <alphaY alphaZ>: shear stiffness G alpha A = GA.
     extra = [ga / ea, ga / ea] if shear else []
     ops.section("Elastic", 1, 1.0, ea, ei, ei, 1.0, gj, *extra)
     ops.geomTransf("Corotational", 1, 0.0, 0.0, 1.0)
-    return elements + 1
+    return len(nodes)
+
+
+def _bend(elements: int, load: float, shear: bool) -> int:
+    """3D nodes on the arc, the section and the clamp; returns the tip node."""
+    radius = BEND["radius"]
+    phis = [math.pi / 4 * i / elements for i in range(elements + 1)]
+    return _beam3d(
+        [(radius * math.sin(p), radius * (1 - math.cos(p)), 0.0) for p in phis], BEND, shear
+    )
 
 
 def _helix(elements: int, load: float, shear: bool) -> int:
     """3D nodes along x, the section and the clamp; returns the tip node."""
-    ops.model("basic", "-ndm", 3, "-ndf", 6)
     length = HELIX["length"]
-    for i in range(elements + 1):
-        ops.node(i + 1, length * i / elements, 0.0, 0.0)
-    ops.fix(1, 1, 1, 1, 1, 1, 1)
-    ea, ei, gj, ga = HELIX["EA"], HELIX["EI"], HELIX["GJ"], HELIX["GA"]
-    extra = [ga / ea, ga / ea] if shear else []
-    ops.section("Elastic", 1, 1.0, ea, ei, ei, 1.0, gj, *extra)
-    ops.geomTransf("Corotational", 1, 0.0, 0.0, 1.0)
-    return elements + 1
+    return _beam3d([(length * i / elements, 0.0, 0.0) for i in range(elements + 1)], HELIX, shear)
 
 
 def _elastica(elements: int, load: float, shear: bool) -> int:
