@@ -30,10 +30,11 @@ assembly (SNESJacobianEval), LU factorisation (PCSetUp) and triangular solves (K
 The cold JIT of a form set (case, degree: each case at P2 by default, ``--jit all`` for
 every degree, about 2 min more) is timed once in a subprocess with an empty cache. Tables
 (markdown) go to stdout, the plot and the raw numbers to ``output/benchmarks/``. With
-``--peers``, ``benchmarks/peers/run.py``'s ``peer_results`` adds other codes (elastica,
-bend45 and helix) and the run-time ratios at equal error. The time to reach an error is the
-least time at which a code gave that error or less (``common.interpolate_time``): a run's,
-or interpolated in log-log between two runs that bracket it; the same rule for every code.
+``--peers``, ``benchmarks/peers/run.py``'s ``peer_results`` adds other codes (Exudyn on
+every case, OpenSees but on the chain) and the run-time ratios at equal error. The time to
+reach an error is the least time at which a code gave that error or less
+(``common.interpolate_time``): a run's, or interpolated in log-log between two runs that
+bracket it; the same rule for every code.
 """
 
 from __future__ import annotations
@@ -124,7 +125,9 @@ CASES = {
 # Load steps: like the peers', the fewest that converge at every degree and element count
 # with no failed attempt (the "mip" tangent; the exact one needed 10 and 12). The planar
 # elastica converges in 2 (14 Newton iterations); its 3D problem needs 4 (24 iterations).
-STEPS = {"elastica": 2, "bend45": 2}
+# The report's chain converges in 1 (7 iterations; its scene file asks for 10, 40
+# iterations), Exudyn's in 2.
+STEPS = {"elastica": 2, "bend45": 2, "chain": 1}
 
 # The references: a fine P3 solve and the next coarser one (their difference bounds the
 # reference's error).
@@ -164,9 +167,8 @@ def scene(case: str, degree: int, elements: int) -> Any:
         )  # fmt: skip
         s = fenicsbeam.load_scene(path)
         beams = tuple(dataclasses.replace(b, elements=elements) for b in s.beams)
-        return dataclasses.replace(
-            s, beams=beams, solver=dataclasses.replace(s.solver, degree=degree)
-        )
+        solver = dataclasses.replace(s.solver, degree=degree, steps=STEPS[case])
+        return dataclasses.replace(s, beams=beams, solver=solver)
     raise ValueError(f"unknown case {case!r}: expected one of {', '.join(CASES)}")
 
 
@@ -436,7 +438,7 @@ def peer_points(args: argparse.Namespace, refs: dict[str, Any]) -> tuple[list[di
     except ImportError as e:
         return [], f"peers skipped: benchmarks/peers/run.py not importable ({e})"
     points = []
-    for case in ("bend45", "elastica", "helix"):
+    for case in CASES:
         if case not in args.cases:
             continue
         counts = CASES[case].quick[1] if args.quick else CASES[case].elements[1]

@@ -27,6 +27,13 @@ Cases, with the section data of ``tests/verification/cases.py``:
   depends on the rotation coordinates: its Jacobian is computed (``computeLoadsJacobian``;
   without it Newton stalls near a tenth of the load). Tait-Bryan angles (``--nodes Rxyz``)
   and Euler parameters give the same tips; the angles take a tenth of the iterations.
+* ``chain``: the report's two beams (``meshes/report_chain.toml``: aluminium tubes of length
+  1 along x, the section data fenicsbeam computes for them), the first clamped, the second
+  on a revolute joint about z at its end (a ``GenericJoint`` with the rotation about the
+  joint's z free, carried by the first beam's end) with the restoring moment kappa sin(phi)
+  of a ``TorsionalSpringDamper`` (the sine law by its Python user function), the dead force
+  ``--load`` x (0, 150, -40) at the second beam's end (1 by default). ``--elements`` per
+  beam.
 
 The clamp is a ``GenericJoint`` (3D) or three ``CoordinateConstraint`` (2D) to the ground.
 Solver: ``MainSolverStatic``, ``--steps`` equal load steps (Exudyn cuts a step whose Newton
@@ -46,20 +53,28 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
 
-__all__ = ["BEND", "ELASTICA", "main", "solve"]
+__all__ = ["BEND", "CASES", "CHAIN", "ELASTICA", "HELIX", "main", "solve"]
+
+CASES = ("bend45", "elastica", "helix", "chain")
 
 # Section data of tests/verification/cases.py (BEND_SECTION, isotropic(EI=1, EA=1e7)).
 BEND = {"radius": 100.0, "EA": 1e7, "GA": 5e6 * 5 / 6, "GJ": 833_333.3, "EI": 833_333.3}
 ELASTICA = {"length": 1.0, "EA": 1e7, "GA": 1e7, "EI": 1.0}
 # isotropic() of tests/verification/cases.py, as bench_work_precision.py's helix uses it.
 HELIX = {"length": 1.0, "EA": 1e4, "GA": 1e4, "GJ": 1.0, "EI": 1.0, "moment": 4 * math.pi}
+# meshes/report_chain.toml: E = 70e9, nu = 0.33, a tube of radii 0.012 and 0.010, as
+# fenicsbeam.scene makes its section (print(load_scene(...).beams[0].section)); kappa in N m.
+CHAIN = {
+    "EA": 9676105.373056563, "GA": 1818816.799446722, "GJ": 443.79129906500026,
+    "EI": 590.2424277564504, "kappa": 300.0, "force": (0.0, 150.0, -40.0),
+}  # fmt: skip
 
 
 def _beam3d(
-    mbs: Any, frames: list[tuple[list[float], float]], length: float, data: dict[str, float],
-    nodes_kind: str,
+    mbs: Any, frames: list[tuple[list[float], float]], length: float, data: dict[str, Any],
+    nodes_kind: str, clamp: bool = True,
 ) -> list[int]:  # fmt: skip
-    """Nodes at ``frames`` (position, turn about z), 3D beams of ``length``, clamp at the first."""
+    """Nodes at ``frames`` (position, turn about z), 3D beams of ``length``, a clamped first."""
     nodes = []
     for position, phi in frames:
         if nodes_kind == "Rxyz":  # Tait-Bryan angles: no constraint equation (1, 2, 3 = z, y, x)
@@ -81,9 +96,11 @@ def _beam3d(
                 nodeNumbers=[nodes[i], nodes[i + 1]], length=length, sectionData=section
             )
         )
-    ground = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=mbs.AddNode(eii.NodePointGround())))
-    start = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=nodes[0]))
-    mbs.AddObject(eii.GenericJoint(markerNumbers=[ground, start]))
+    if clamp:
+        ground = mbs.AddNode(eii.NodePointGround())
+        fixed = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=ground))
+        start = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=nodes[0]))
+        mbs.AddObject(eii.GenericJoint(markerNumbers=[fixed, start]))
     return nodes
 
 
@@ -110,6 +127,33 @@ def _helix(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
     mbs.AddLoad(eii.LoadForceVector(markerNumber=tip, loadVector=[0.0, 0.0, load]))
     mbs.AddLoad(eii.LoadTorqueVector(markerNumber=tip, loadVector=[0.0, 0.0, HELIX["moment"]]))
     return nodes[-1]
+
+
+def _chain(mbs: Any, elements: int, load: float, nodes_kind: str) -> int:
+    """Two beams of ``elements`` each, clamp, revolute joint with its sine-law spring, force."""
+    h = 1.0 / elements
+    first, second = (
+        _beam3d(mbs, [([x0 + h * i, 0.0, 0.0], 0.0) for i in range(elements + 1)], h, CHAIN,
+                nodes_kind, clamp=x0 == 0.0)
+        for x0 in (0.0, 1.0)
+    )  # fmt: skip
+    parent = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=first[-1]))
+    child = mbs.AddMarker(eii.MarkerNodeRigid(nodeNumber=second[0]))
+    free_z = [1, 1, 1, 1, 1, 0]  # (the rotation about the joint frame's z is free)
+    mbs.AddObject(eii.GenericJoint(markerNumbers=[parent, child], constrainedAxes=free_z))
+
+    def sine(mbs: Any, t: float, item: int, phi: float, omega: float, k: float, *_: Any) -> float:
+        return k * math.sin(phi)
+
+    mbs.AddObject(
+        eii.TorsionalSpringDamper(
+            markerNumbers=[parent, child], stiffness=CHAIN["kappa"], springTorqueUserFunction=sine
+        )
+    )
+    tip = mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=second[-1]))
+    force = [load * f for f in CHAIN["force"]]
+    mbs.AddLoad(eii.LoadForceVector(markerNumber=tip, loadVector=force))
+    return second[-1]
 
 
 def _elastica(mbs: Any, elements: int, load: float, order: int) -> int:
@@ -170,6 +214,8 @@ def solve(
         tip_node = _bend(mbs, elements, load, nodes_kind or "Rxyz")
     elif case == "helix":
         tip_node = _helix(mbs, elements, load, nodes_kind or "Rxyz")
+    elif case == "chain":
+        tip_node = _chain(mbs, elements, load, nodes_kind or "Rxyz")
     else:
         tip_node = _elastica(mbs, elements, load, order)
     mbs.Assemble()
@@ -207,13 +253,13 @@ def solve(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--case", choices=("bend45", "elastica", "helix"), required=True)
-    parser.add_argument("--elements", type=int, required=True)
+    parser.add_argument("--case", choices=CASES, required=True)
+    parser.add_argument("--elements", type=int, required=True, help="per beam")
     parser.add_argument(
-        "--steps", type=int, help="load steps (default: bend45 10, elastica 2, helix 20)"
+        "--steps", type=int, help="load steps (default: bend45 10, elastica 2, helix 20, chain 2)"
     )
     parser.add_argument(
-        "--load", type=float, help="tip force (default: bend45 600, elastica 10, helix 2)"
+        "--load", type=float, help="tip force (default: bend45 600, elastica 10, helix 2, chain 1)"
     )
     parser.add_argument("--tol", type=float, default=1e-10, help="Newton increment tolerance")
     parser.add_argument("--order", type=int, choices=(1, 2), default=2, help="elastica element")
@@ -222,7 +268,9 @@ def main() -> None:
     )
     parser.add_argument("--repeat", type=int, default=3, help="fresh solves; best time kept")
     args = parser.parse_args()
-    defaults = {"bend45": (10, 600.0), "elastica": (2, 10.0), "helix": (20, 2.0)}[args.case]
+    defaults = {
+        "bend45": (10, 600.0), "elastica": (2, 10.0), "helix": (20, 2.0), "chain": (2, 1.0)
+    }[args.case]  # fmt: skip
     steps = args.steps or defaults[0]
     load = defaults[1] if args.load is None else args.load
     runs = [
@@ -244,6 +292,8 @@ def main() -> None:
         if args.case == "elastica"
         else f"ObjectBeamGeometricallyExact on NodeRigidBody{nodes}"
     )
+    if args.case == "chain":
+        element += ", GenericJoint + TorsionalSpringDamper (sine law: a Python user function)"
     result = {
         "tip": best["tip"],
         "time_s": best["time_s"],

@@ -19,9 +19,10 @@ References:
   shearable), by shooting (RK4 with Richardson extrapolation). It differs from the
   inextensible elliptic-integral elastica (``tests/verification/references.py``) by ~1e-6
   relative, the stretch and shear; ``error_closed_form`` is the error against the latter.
-* ``helix``: this code's converged tip for the roll-up (256 P3 elements, estimated error
-  1e-12 of L), stored in ``benchmarks/work_precision_reference.json`` with the command that
-  made it.
+* ``helix`` and ``chain`` (the report's two beams and revolute joint, Exudyn only:
+  OpenSees' zero-length springs assume small rotations): this code's converged tips (P3 x
+  256 and 64 elements per beam, estimated errors 1e-12 and 7e-15 of L), stored in
+  ``benchmarks/work_precision_reference.json`` with the command that made them.
 
 Other benchmarks import :func:`peer_results`.
 """
@@ -38,13 +39,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PEERS", "peer_results", "reference_tip", "reissner_elastica_tip"]
+__all__ = ["PEERS", "PEER_CASES", "peer_results", "reference_tip", "reissner_elastica_tip"]
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 PEERS = {
     "exudyn": (ROOT / ".venv-exudyn" / "bin" / "python", HERE / "exudyn_case.py"),
     "opensees": (ROOT / ".venv-opensees" / "bin" / "python", HERE / "opensees_case.py"),
+}
+#: The cases each peer's script models.
+PEER_CASES = {
+    "exudyn": ("bend45", "elastica", "helix", "chain"),
+    "opensees": ("bend45", "elastica", "helix"),
 }
 # Tip of the 45-degree bend for P = 600, 64 P3 elements (tests/verification/test_bend45.py).
 BEND45_TIP = (47.150095525452, 15.68468908838, 53.475478628352)
@@ -128,19 +134,19 @@ def _closed_form_tip(alpha: float) -> tuple[float, float, float]:
 
 
 def reference_tip(case: str, load: float | None = None) -> tuple[float, float, float]:
-    """The reference tip of a case: bend45 (P = 600 only), elastica (P L^2 / EI = load), helix."""
-    if case in ("bend45", "helix"):
-        stored = {"bend45": 600.0, "helix": 2.0}[case]
+    """The reference tip of a case: elastica (P L^2 / EI = load), bend45, helix, chain."""
+    if case in ("bend45", "helix", "chain"):
+        stored = {"bend45": 600.0, "helix": 2.0, "chain": 1.0}[case]
         if load not in (None, stored):
             raise ValueError(f"case {case!r}: a reference tip for load {load} is not stored")
         if case == "bend45":
             return BEND45_TIP
         references = json.loads((ROOT / "benchmarks" / "work_precision_reference.json").read_text())
-        x, y, z = references["helix"]["tip"]
+        x, y, z = references[case]["tip"]
         return x, y, z
     if case == "elastica":
         return reissner_elastica_tip(10.0 if load is None else float(load))
-    raise ValueError(f"case {case!r}: expected 'bend45', 'elastica' or 'helix'")
+    raise ValueError(f"case {case!r}: expected 'bend45', 'elastica', 'helix' or 'chain'")
 
 
 def _relative(tip: Sequence[float], ref: Sequence[float]) -> float:
@@ -171,12 +177,12 @@ def peer_results(
     """Solve a case with each available peer for each element count.
 
     Args:
-        case: ``"bend45"``, ``"elastica"`` or ``"helix"``.
-        elements_list: element counts.
+        case: ``"bend45"``, ``"elastica"``, ``"helix"`` or ``"chain"``.
+        elements_list: element counts (per beam).
         peers: which of :data:`PEERS`; one whose environment is missing is skipped (message
-            on stderr).
+            on stderr), and so is one that does not model the case (:data:`PEER_CASES`).
         steps: load steps (default: each script's own).
-        load: tip force (default: bend45 600, elastica 10, helix 2).
+        load: tip force (default: bend45 600, elastica 10, helix 2; chain: a factor, 1).
         repeat: fresh models solved per point; the best solve time is kept.
         extra: more command-line options per peer, e.g. ``{"opensees": ["--no-shear"]}``.
         timeout: seconds per point.
@@ -193,6 +199,8 @@ def peer_results(
     results = []
     for name in peers:
         python, script = PEERS[name]
+        if case not in PEER_CASES[name]:
+            continue
         if not python.exists():
             print(f"peers: {name} skipped: {python} is missing (run `make peers`)", file=sys.stderr)
             continue
@@ -238,7 +246,7 @@ def table(points: Sequence[dict[str, Any]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--cases", nargs="+", default=["bend45", "elastica", "helix"])
+    parser.add_argument("--cases", nargs="+", default=["bend45", "elastica", "helix", "chain"])
     parser.add_argument("--elements", nargs="+", type=int, default=[8, 16, 32, 64, 128])
     parser.add_argument("--peers", nargs="+", default=list(PEERS), choices=list(PEERS))
     parser.add_argument("--steps", type=int, help="load steps (default: each script's own)")
