@@ -204,20 +204,17 @@ def solve(
     load: float,
     tol: float = 1e-10,
     order: int = 2,
-    nodes_kind: str | None = None,
+    nodes_kind: str = "Rxyz",
 ) -> dict[str, Any]:
     """Build and solve one model; returns tip, timings and Newton counts."""
     t0 = time.perf_counter()
     container = exu.SystemContainer()
     mbs = container.AddSystem()
-    if case == "bend45":
-        tip_node = _bend(mbs, elements, load, nodes_kind or "Rxyz")
-    elif case == "helix":
-        tip_node = _helix(mbs, elements, load, nodes_kind or "Rxyz")
-    elif case == "chain":
-        tip_node = _chain(mbs, elements, load, nodes_kind or "Rxyz")
-    else:
+    if case == "elastica":
         tip_node = _elastica(mbs, elements, load, order)
+    else:
+        build = {"bend45": _bend, "helix": _helix, "chain": _chain}[case]
+        tip_node = build(mbs, elements, load, nodes_kind)
     mbs.Assemble()
     settings = exu.SimulationSettings()
     settings.linearSolver.solverType = exu.LinearSolverType.EigenSparse
@@ -264,7 +261,7 @@ def main() -> None:
     parser.add_argument("--tol", type=float, default=1e-10, help="Newton increment tolerance")
     parser.add_argument("--order", type=int, choices=(1, 2), default=2, help="elastica element")
     parser.add_argument(
-        "--nodes", choices=("Rxyz", "EP"), help="3D nodes (default Rxyz: Tait-Bryan angles)"
+        "--nodes", choices=("Rxyz", "EP"), default="Rxyz", help="3D nodes (Rxyz: Tait-Bryan)"
     )
     parser.add_argument("--repeat", type=int, default=3, help="fresh solves; best time kept")
     args = parser.parse_args()
@@ -286,11 +283,10 @@ def main() -> None:
         for _ in range(max(args.repeat, 1))
     ]
     best = min(runs, key=lambda r: r["time_s"])
-    nodes = args.nodes or "Rxyz"
     element = (
         f"ObjectBeamGeometricallyExact2D, {args.order + 1} nodes"
         if args.case == "elastica"
-        else f"ObjectBeamGeometricallyExact on NodeRigidBody{nodes}"
+        else f"ObjectBeamGeometricallyExact on NodeRigidBody{args.nodes}"
     )
     if args.case == "chain":
         element += ", GenericJoint + TorsionalSpringDamper (sine law: a Python user function)"
