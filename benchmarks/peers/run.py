@@ -19,10 +19,11 @@ References:
   shearable), by shooting (RK4 with Richardson extrapolation). It differs from the
   inextensible elliptic-integral elastica (``tests/verification/references.py``) by ~1e-6
   relative, the stretch and shear; ``error_closed_form`` is the error against the latter.
-* ``helix`` and ``chain`` (the report's two beams and revolute joint, Exudyn only:
-  OpenSees' zero-length springs assume small rotations): this code's converged tips (P3 x
-  256 and 64 elements per beam, estimated errors 1e-12 and 7e-15 of L), stored in
-  ``benchmarks/work_precision_reference.json`` with the command that made them.
+* ``helix`` and ``chain`` (the report's two beams and revolute joint): this code's
+  converged tips (P3 x 256 and 64 elements per beam, estimated errors 1e-12 and 7e-15 of
+  L), stored in ``benchmarks/work_precision_reference.json`` with the command that made
+  them. Only Exudyn models the chain (:data:`PEER_CASES`): OpenSees' zero-length springs
+  assume small rotations.
 
 Other benchmarks import :func:`peer_results`.
 """
