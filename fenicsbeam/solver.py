@@ -41,6 +41,7 @@ __all__ = ["LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "se
 _counter = itertools.count()
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
+_REASONS[PETSc.SNES.ConvergedReason.DIVERGED_DTOL] = "DIVERGED_DTOL (the residual grew 100-fold)"
 
 
 def cache_dir() -> Path:
@@ -682,6 +683,13 @@ def _convergence_test(
     iterations per load step. (One step that fails to halve a residual at the floor is
     enough: the next is round-off again. Waiting for two cost the 1000-beam chain one
     iteration per load step, 14 against 12.)
+
+    A Newton solve that blows up stops early: when a residual is 100 times the least one
+    since the first iteration (the start left out: the first step often jumps up by orders
+    of magnitude, the stretch of a linearised rotation). Newton has then left the basin of
+    the answer (a load step too large for the rotations it asks), and the solver cuts the
+    step at once instead of after ``max_iterations``. Newton iterations that converge, even
+    slowly, wander within a factor of a few of their best residual.
     """
     reason: Any = PETSc.SNES.ConvergedReason
     history: list[float] = []
@@ -708,6 +716,8 @@ def _convergence_test(
             return reason.CONVERGED_SNORM_RELATIVE
         if it >= max_iterations:
             return reason.DIVERGED_MAX_IT
+        if it >= 2 and fnorm > 1e2 * min(history[1:-1]):
+            return reason.DIVERGED_DTOL  # (blown up: see above)
         return reason.CONVERGED_ITERATING
 
     return converged

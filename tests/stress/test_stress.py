@@ -41,6 +41,22 @@ def test_six_full_turns_in_the_plane():
     assert np.allclose(frame, np.eye(3)[:, [1, 2, 0]], atol=1e-6)
 
 
+def test_a_quarter_turn_per_step_in_3d_costs_little():
+    """One turn in 4 load steps by the 3D problem: each quarter-turn step blows up Newton
+    (the stretch of a linearised quarter turn) and is cut; the attempts stop as they blow
+    up (they ran to max_iterations: 175 iterations wasted), and the answer is the circle."""
+    scene = cantilever(
+        elements=16, degree=3, section=isotropic(), moment=(0.0, 0.0, 2 * math.pi), steps=4
+    )
+    scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, formulation="3d"))
+    problem, report = solve(scene)
+    assert report.converged, report.message
+    assert len(report.steps) == 8  # every step halved
+    assert 0 < report.failed_iterations < scene.solver.max_iterations
+    tip, _ = problem.end_state("beam", "end")
+    assert np.linalg.norm(tip) < 1e-7
+
+
 def test_six_full_turns_in_3d():
     """Moment 12 pi EI / L and an out-of-plane force: a six-turn helix, converging in h."""
     tips = []

@@ -43,3 +43,20 @@ def test_a_quadratic_step_to_the_floor_stops_at_once():
 def test_absolute_tolerance_and_non_finite_residuals():
     assert _run([(0.0, 1.0), (1e-2, 1e-31)]) == (1, REASON.CONVERGED_FNORM_ABS)
     assert _run([(0.0, 1.0), (1e-2, float("nan"))]) == (1, REASON.DIVERGED_FUNCTION_NANORINF)
+
+
+def test_a_blown_up_newton_stops_at_once():
+    """A residual 100 times the least one since the first iteration: diverging, stopped."""
+    # the 3D roll-up's attempt at a quarter turn per step (bench_robustness.py): 25 before
+    history = [(0.0, 3.1), (1.0, 9.8e3), (1.0, 1.7e6), (1.0, 4.3e5), (1.0, 2.5e5)]
+    assert _run(history) == (2, REASON.DIVERGED_DTOL)
+    # the first step's jump from the start does not count
+    assert _run([(0.0, 1.0), (1.0, 1e7), (1e-1, 1e5)]) == (None, REASON.CONVERGED_ITERATING)
+
+
+def test_a_slow_newton_that_wanders_goes_on():
+    """The elastica PL^2/EI = 30 from the straight beam (a fifth of the load): its residuals
+    wander about their first value for six iterations, then converge."""
+    fnorms = [6.0, 3.6e7, 4.2e6, 4.6e7, 7.6e6, 5.8e6, 3.9e6, 1.4e6, 1.9e4, 3.3e1, 2.0e-5, 1e-31]
+    history = [(1.0, f) for f in fnorms]
+    assert _run(history) == (11, REASON.CONVERGED_FNORM_ABS)
