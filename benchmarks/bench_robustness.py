@@ -1,0 +1,232 @@
+"""Numerical stability: Newton's work and the error under extreme stiffnesses, loads and turns.
+
+Run (warm JIT cache; about 1 min, ``--quick`` a third of it)::
+
+    .venv/bin/python benchmarks/bench_robustness.py [--quick]
+
+Three sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
+problem) and also in 3D (``formulation = "3d"``), in this one process, one after the other:
+
+* **Slenderness and load.** A unit cantilever of rectangular section, L/h from 10 to 3e5
+  (EA/EI = 12 (L/h)^2, GA = 5/12 EA), under a dead transverse tip force P L^2 / EI = 1, 10, 30;
+  P3 x 16, 10 load steps. Error: |tip - reference| / L against the extensible, shearable
+  Reissner rod by shooting (:func:`rod_tip`: continuation in the load, RK4 with Richardson
+  extrapolation).
+* **Hinge stiffness.** Two unit links (EI = 1, EA = 1e4, P2 x 4), the second on a revolute
+  hinge of stiffness kappa = 0 to 1e12 EI / L (sine law), a transverse tip force EI / (2 L^2);
+  5 load steps. Two errors: the hinge's moment against kappa sin(phi) (the law), and against
+  the tip force's moment about the hinge (the statics of the second link), both over
+  the force times L.
+* **Turns.** The roll-up of a unit cantilever by a dead end moment 2 pi k EI / L, k = 1, 4,
+  16 turns (P3, 16 elements and 4 load steps per turn). Error: the distance of the tip from
+  the clamp, where the closed circles end, over L.
+
+Columns: whether the full load was reached, the load steps taken (more than asked when a
+Newton solve failed and its step was halved), the Newton iterations (+ those of failed
+attempts, the soft-hinge continuation's included), the wall time of set-up + solve, and the
+errors. Tables (markdown) go to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "tests" / "verification"))
+from common import load_average, machine, markdown_table  # noqa: E402
+
+FORMULATIONS = ("auto", "3d")
+
+
+def _solve(scene: Any, formulation: str) -> tuple[Any, Any, float]:
+    """Set up and solve ``scene`` with ``formulation``: (problem, report, seconds)."""
+    from mpi4py import MPI
+
+    from fenicsbeam.solver import set_up
+
+    scene = dataclasses.replace(
+        scene, solver=dataclasses.replace(scene.solver, formulation=formulation)
+    )
+    t0 = time.perf_counter()
+    solver = set_up(scene, MPI.COMM_WORLD)
+    report = solver.solve()
+    return solver.problem, report, time.perf_counter() - t0
+
+
+def _row(label: list[Any], scene: Any, report: Any, seconds: float, *errors: float) -> list[Any]:
+    failed = f" (+{report.failed_iterations})" if report.failed_iterations else ""
+    return [
+        *label,
+        "yes" if report.converged else f"no: {report.message}",
+        f"{len(report.steps)} / {scene.solver.steps}",
+        f"{report.newton_iterations}{failed}",
+        f"{seconds:.3f}",
+        *(f"{e:.1e}" for e in errors),
+    ]
+
+
+def _rod_end(m0: float, alpha: float, EA: float, GA: float, n: int) -> tuple[float, float, float]:
+    """The unit Reissner rod (EI = 1) from its clamp with moment m0: (x, y, m) at its end.
+
+    The internal force is the tip's (0, alpha) everywhere: with the tangent angle theta,
+    r' = (1 + N / EA) t + V / GA n (N = alpha sin theta, V = alpha cos theta), theta' = m,
+    m' = -alpha x'. Classical RK4 on n steps.
+    """
+
+    def rhs(theta: float, m: float) -> tuple[float, float, float, float]:
+        c, s = math.cos(theta), math.sin(theta)
+        stretch, shear = 1 + alpha * s / EA, alpha * c / GA
+        dx = stretch * c - shear * s
+        return dx, stretch * s + shear * c, m, -alpha * dx
+
+    h = 1.0 / n
+    x = y = theta = 0.0
+    m = m0
+    for _ in range(n):
+        k1 = rhs(theta, m)
+        k2 = rhs(theta + h / 2 * k1[2], m + h / 2 * k1[3])
+        k3 = rhs(theta + h / 2 * k2[2], m + h / 2 * k2[3])
+        k4 = rhs(theta + h * k3[2], m + h * k3[3])
+        x, y, theta, m = (
+            v + h / 6 * (a + 2 * b + 2 * c + d)
+            for v, a, b, c, d in zip((x, y, theta, m), k1, k2, k3, k4, strict=True)
+        )
+    return x, y, m
+
+
+def _clamp_moment(alpha: float, EA: float, GA: float, steps: int, guess: float) -> float:
+    """The clamp moment that leaves the rod's tip moment-free: the secant method from guess."""
+    a, b = guess, guess * 1.01 + 1e-12
+    fa, fb = _rod_end(a, alpha, EA, GA, steps)[2], _rod_end(b, alpha, EA, GA, steps)[2]
+    for _ in range(50):
+        if fb == fa or abs(b - a) <= 1e-15 * max(abs(b), 1.0):
+            break
+        a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
+        fb = _rod_end(b, alpha, EA, GA, steps)[2]
+    return b
+
+
+def rod_tip(alpha: float, EA: float, GA: float, n: int = 1000) -> tuple[float, float]:
+    """Tip (x, y) of the clamped unit Reissner rod under the dead tip force (0, alpha).
+
+    Several equilibria exist at large loads (the rod may loop). The one the load path
+    reaches is followed by continuation in the load (increments of at most a quarter of
+    EI / L^2, coarse RK4, each root the secant method's start for the next, the first from
+    the rigid rod's moment), then refined with RK4 on n and 2n steps, Richardson-extrapolated.
+    """
+    increments = max(20, math.ceil(4 * alpha))
+    m0 = alpha / increments  # (the rigid rod's, at the first increment)
+    for k in range(1, increments + 1):
+        m0 = _clamp_moment(alpha * k / increments, EA, GA, 200, m0)
+    tips = []
+    for steps in (n, 2 * n):
+        m0 = _clamp_moment(alpha, EA, GA, steps, m0)
+        tips.append(_rod_end(m0, alpha, EA, GA, steps)[:2])
+    x, y = ((16 * f - c) / 15 for f, c in zip(tips[1], tips[0], strict=True))
+    return x, y
+
+
+def slenderness(quick: bool) -> str:
+    """The cantilever sweep's table."""
+    from cases import cantilever, isotropic
+
+    ratios = (10.0, 1e3, 3e5) if quick else (10.0, 1e2, 1e3, 1e4, 1e5, 3e5)
+    loads = (1.0, 10.0, 30.0)
+    rows = []
+    for alpha in loads:
+        for slender in ratios:
+            EA = 12 * slender**2
+            GA = EA * 5 / 12
+            reference = rod_tip(alpha, EA, GA)
+            scene = cantilever(
+                elements=16, degree=3, section=isotropic(EI=1.0, EA=EA, GA=GA),
+                force=(0.0, alpha, 0.0), steps=10,
+            )  # fmt: skip
+            for formulation in FORMULATIONS:
+                problem, report, seconds = _solve(scene, formulation)
+                tip = problem.end_state("beam", "end")[0]
+                error = math.dist(tip[:2], reference) if report.converged else math.nan
+                label = [f"{alpha:g}", f"{slender:g}", f"{EA:.1e}", formulation]
+                rows.append(_row(label, scene, report, seconds, error))
+    headers = ["PL²/EI", "L/h", "EA/EI", "formulation", "converged", "load steps", "Newton its",
+               "time s", "tip error / L"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
+def hinge(quick: bool) -> str:
+    """The hinge sweep's table."""
+    import numpy as np
+    from cases import isotropic, straight_chain
+
+    kappas = (0.0, 1e-4, 1.0, 1e4, 1e12) if quick else (0.0, 1e-8, 1e-4, 1e-2, 1.0, 1e4, 1e8, 1e12)
+    force = np.array([0.0, 0.5, 0.0])
+    rows = []
+    for kappa in kappas:
+        scene = straight_chain(
+            lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4),
+            kinds=["revolute"], stiffness=kappa, force=tuple(force),
+        )  # fmt: skip
+        for formulation in FORMULATIONS:
+            problem, report, seconds = _solve(scene, formulation)
+            state = problem.joint_state("j0")
+            tip = problem.end_state("b1", "end")[0]
+            joint = problem.end_state("b1", "start")[0]
+            scale = float(np.linalg.norm(force))  # the force times L = 1
+            law = abs(state.moment[2] - kappa * math.sin(state.angle)) / scale
+            statics = abs(state.moment[2] - float(np.cross(tip - joint, force)[2])) / scale
+            label = [f"{kappa:g}", formulation, f"{math.degrees(state.angle):.2f}"]
+            rows.append(_row(label, scene, report, seconds, law, statics))
+    headers = ["κ L / EI", "formulation", "hinge angle °", "converged", "load steps",
+               "Newton its", "time s", "moment − κ sin φ", "moment − statics"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
+def turns(quick: bool) -> str:
+    """The roll-up sweep's table."""
+    import numpy as np
+    from cases import cantilever, isotropic
+
+    rows = []
+    for k in (1, 4) if quick else (1, 4, 16):
+        scene = cantilever(
+            elements=16 * k, degree=3, section=isotropic(),
+            moment=(0.0, 0.0, 2 * math.pi * k), steps=4 * k,
+        )  # fmt: skip
+        for formulation in FORMULATIONS:
+            problem, report, seconds = _solve(scene, formulation)
+            tip = problem.end_state("beam", "end")[0]
+            error = float(np.linalg.norm(tip)) if report.converged else math.nan
+            rows.append(_row([f"{k}", formulation], scene, report, seconds, error))
+    headers = ["turns", "formulation", "converged", "load steps", "Newton its", "time s",
+               "|tip − clamp| / L"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer points")
+    args = parser.parse_args()
+    import fenicsbeam  # noqa: F401  (before dolfinx and petsc4py)
+
+    t0 = time.perf_counter()
+    tables = [
+        ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
+        ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
+        ("Turns (roll-up by an end moment)", turns(args.quick)),
+    ]
+    command = " ".join([".venv/bin/python", "benchmarks/bench_robustness.py", *sys.argv[1:]])
+    print(f"## Robustness ({machine()})\n")
+    print(f"`{command}`: one process; total {time.perf_counter() - t0:.0f} s; {load_average()}.\n")
+    for title, table in tables:
+        print(f"### {title}\n\n{table}\n")
+
+
+if __name__ == "__main__":
+    main()
