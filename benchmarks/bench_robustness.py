@@ -4,7 +4,7 @@ Run (warm JIT cache; about 1 min, ``--quick`` a third of it)::
 
     .venv/bin/python benchmarks/bench_robustness.py [--quick]
 
-Three sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
+Four sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
 problem) and also in 3D (``formulation = "3d"``), in this one process, one after the other:
 
 * **Slenderness and load.** A unit cantilever of rectangular section, L/h from 10 to 3e5
@@ -17,6 +17,10 @@ problem) and also in 3D (``formulation = "3d"``), in this one process, one after
   5 load steps. Two errors: the hinge's moment against kappa sin(phi) (the law), and against
   the tip force's moment about the hinge (the statics of the second link), both over
   the force times L.
+* **Hinge branches.** The same links under forces 0.1 to 10 EI / L^2 with hinges of 1e-4 to
+  1 EI / L, both laws: how many end with the link along the force (the stable branch; a
+  link against it, or wound a turn further with the linear law, is another equilibrium)
+  and with the planar and 3D answers alike (1e-6).
 * **Turns.** The roll-up of a unit cantilever by a dead end moment 2 pi k EI / L, k = 1, 4,
   16 turns (P3, 16 elements and 4 load steps per turn). Error: the distance of the tip from
   the clamp, where the closed circles end, over L.
@@ -188,6 +192,43 @@ def hinge(quick: bool) -> str:
     return markdown_table(headers, rows)
 
 
+def branches(quick: bool) -> str:
+    """The hinge-branch sweep's table: which equilibrium each formulation ends on."""
+    import numpy as np
+    from cases import isotropic, straight_chain
+
+    kappas = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.3, 1.0)
+    forces = (0.5, 10.0) if quick else (0.1, 0.5, 2.0, 10.0)
+    rows = []
+    for law in ("sine", "linear"):
+        for force in forces:
+            agree, along = 0, dict.fromkeys(FORMULATIONS, 0)
+            seconds, iterations = 0.0, 0
+            for kappa in kappas:
+                scene = straight_chain(
+                    lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4),
+                    kinds=["revolute"], stiffness=kappa, law=law, force=(0.0, force, 0.0),
+                )  # fmt: skip
+                tips = {}
+                for formulation in FORMULATIONS:
+                    problem, report, t = _solve(scene, formulation)
+                    seconds += t
+                    iterations += report.newton_iterations + report.failed_iterations
+                    tip = problem.end_state("b1", "end")[0]
+                    joint = problem.end_state("b1", "start")[0]
+                    tips[formulation] = tip if report.converged else None
+                    along[formulation] += bool(report.converged and tip[1] - joint[1] > 0)
+                a, b = (tips[f] for f in FORMULATIONS)
+                agree += a is not None and b is not None and float(np.linalg.norm(a - b)) < 1e-6
+            rows.append([
+                law, f"{force:g}", len(kappas), agree,
+                *(along[f] for f in FORMULATIONS), iterations, f"{seconds:.2f}",
+            ])  # fmt: skip
+    headers = ["law", "F L² / EI", "hinges (κ L / EI = 1e-4 … 1)", "planar = 3D",
+               "link along the force: auto", "3d", "Newton its (all)", "time s"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
 def turns(quick: bool) -> str:
     """The roll-up sweep's table."""
     import numpy as np
@@ -219,6 +260,7 @@ def main() -> None:
     tables = [
         ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
         ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
+        ("Hinge branches (two links, revolute, both laws)", branches(args.quick)),
         ("Turns (roll-up by an end moment)", turns(args.quick)),
     ]
     command = " ".join([".venv/bin/python", "benchmarks/bench_robustness.py", *sys.argv[1:]])

@@ -59,6 +59,10 @@ def cache_dir() -> Path:
 #: (``benchmarks/bench_newton.py``; a cold start of the report's chain: 8.2 s against 11.5 s).
 KERNEL_FLAGS = ["-O1", "-g0", "-funsafe-math-optimizations", "-fno-math-errno"]
 
+#: The largest turn of a node in one Newton step where the loads swing a spring far (rad):
+#: see :meth:`Solver._limit_turns`.
+MAX_TURN = 1.0
+
 
 def jit_options() -> dict[str, Any]:
     """CFFI JIT options: cache folder, lock timeout (long enough for a cold compile), flags.
@@ -223,7 +227,53 @@ class Solver:
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
+        self._turn_limit = self._limit_turns()
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _limit_turns(self) -> dict[str, bool]:
+        """Install the Newton-step limit of far-swung springs; returns its switch.
+
+        With ``switch["on"]`` a Newton step is scaled down to turn no node by more than
+        :data:`MAX_TURN` (collective). A step in a nodal angle (the planar ``"half-angle"``
+        and ``"angle"`` problems) turns the node by as much, one in a unit quaternion by
+        about twice its length. :meth:`_load_path` switches it on where the loads swing a
+        spring of any stiffness by more than a radian per load step
+        (:meth:`ChainProblem.soft_swing` over every spring). There an unlimited first
+        step, the link turned by its linear response F L / k, carried the link past its
+        unstable equilibrium to the other branch, or a turn further, which with a linear
+        spring law is another equilibrium. Over 80 scenes of a hinged link (κ from 1e-4 to
+        1 EI/L, forces from 0.1 to 10 EI/L^2, both laws) the planar and the 3D problems
+        disagreed in 18, and 16 of the 160 solves ended with the link against the force;
+        with the limit they agree in all, every link along the force. Off elsewhere: on
+        the elastica, without springs, it cost iterations (14 to 18 with a limit of 1 rad).
+        """
+        problem = self.problem
+        size, _, rotation = problem.node_layout
+        factor = 1.0 if rotation.stop - rotation.start == 1 else 2.0
+        blocks: Any = self._nlp.b.getAttr("_blocks")
+        if blocks is None:  # one group: the vector is its owned dofs
+            ranges = [(0, self._nlp.b.getLocalSize())]
+        else:
+            offsets = blocks[0]
+            ranges = [(int(offsets[i]), int(offsets[i + 1])) for i in range(len(problem.groups))]
+        comm = problem.beam_mesh.comm
+        switch = {"on": False}
+
+        def limit(x: PETSc.Vec, y: PETSc.Vec) -> None:  # (not a method: the SNES keeps it)
+            if not switch["on"]:
+                return
+            step = y.getArray(readonly=True)
+            turns = [
+                factor * np.linalg.norm(step[a:b].reshape(-1, size)[:, rotation], axis=1)
+                for a, b in ranges
+            ]
+            turn = max((float(t.max(initial=0.0)) for t in turns), default=0.0)
+            turn = comm.allreduce(turn, op=MPI.MAX)
+            if turn > MAX_TURN:
+                y.scale(MAX_TURN / turn)
+
+        self.snes.setLineSearchPreCheck(limit)
+        return switch
 
     def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
         """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
@@ -538,6 +588,9 @@ class Solver:
         smallest = increment / 2**opts.max_cuts
         current, previous = state.get(), None
         previous_factor = 0.0
+        # Where the loads swing a spring of any stiffness by more than a radian per step,
+        # Newton's steps turn no node by more than MAX_TURN (:meth:`_limit_turns`).
+        self._turn_limit["on"] = self.problem.soft_swing(math.inf) > opts.steps
         # From the reference configuration Newton's first step turns a link on a soft hinge
         # or pivot by its linear response, F L / k radians: when that may pass a radian it
         # can end on an unstable branch (the planar angle problems did, with the link

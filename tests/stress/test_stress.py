@@ -181,6 +181,38 @@ def test_soft_hinge_finds_the_stable_branch_in_every_formulation(kappa):
     assert np.allclose(tips["planar-angle"], tips["3d"], rtol=0, atol=1e-5)
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize(
+    ("law", "force", "kappa"),
+    [("sine", 0.5, 3e-2), ("sine", 2.0, 1e-2), ("linear", 0.5, 1e-2), ("linear", 10.0, 5e-2)],
+)
+def test_moderately_soft_hinge_ends_on_the_stable_branch(law, force, kappa):
+    """Hinges of 0.01-0.05 EI/L under 0.5-10 EI/L^2 (a swing F L / k of 17-1000 rad): the
+    planar problem ended with the link against the force or wound a turn further (another
+    equilibrium with the linear law), the 3D one against the force in two of these; with
+    Newton's steps limited to a radian of turn both end on the stable branch, alike."""
+    tips = {}
+    for formulation in ("auto", "3d"):
+        scene = straight_chain(
+            lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4),
+            kinds=["revolute"], stiffness=kappa, law=law, force=(0.0, force, 0.0),
+        )  # fmt: skip
+        solver = dataclasses.replace(scene.solver, formulation=formulation)
+        problem, report = solve(dataclasses.replace(scene, solver=solver))
+        assert report.converged, report.message
+        state = problem.joint_state("j0")
+        tip, _ = problem.end_state("b1", "end")
+        joint, _ = problem.end_state("b1", "start")
+        assert tip[1] - joint[1] > 0.9  # along the force, not against it
+        assert -math.pi < state.angle < math.pi  # not a turn further
+        spring = kappa * (math.sin(state.angle) if law == "sine" else state.angle)
+        lever = float(np.cross(tip - joint, (0.0, force, 0.0))[2])
+        assert abs(state.moment[2] - spring) < 1e-9
+        assert abs(state.moment[2] - lever) < 1e-9 * force
+        tips[formulation] = tip
+    assert np.linalg.norm(tips["auto"] - tips["3d"]) < 1e-8
+
+
 def test_soft_swing_is_the_linear_turn_of_the_softest_spring():
     """Solver's cue for the homotopy: the reference moment about a soft spring over k."""
     from fenicsbeam.solver import discretise
