@@ -6,7 +6,8 @@ Run (warm JIT cache; about 1 min on a 2-core machine)::
 
 For each scene of ``meshes/`` (or those given), in its own process (under
 ``.venv/bin/mpiexec -n R`` with ``--ranks R``), best of ``--repeat`` set-ups
-(``discretise`` + ``Solver``) and solves: the Newton iterations, the time per iteration,
+(``discretise`` + ``Solver``) and solves: the Newton iterations (+ those of failed
+attempts), the time per iteration,
 the factorisation the solver chose (``Solver.symmetric``: MUMPS' LDL^T for a symmetric
 Newton matrix in blocks; LU otherwise; PETSc's block LU for one group) and the same solve
 with ``pc_type = lu`` forced, which shows what LDL^T gains where it is taken. A markdown
@@ -57,9 +58,16 @@ def run(path: str, lu: bool, repeat: int) -> dict[str, Any]:
         "setup": comm.allreduce(setup, op=MPI.MAX),
         "solve": comm.allreduce(solve, op=MPI.MAX),
         "iterations": report.newton_iterations,
+        "failed": report.failed_iterations,
         "factorisation": f"{pc.getFactorSolverType()} {kind}",
         "symmetric": solver.symmetric,
     }
+
+
+def _its(result: dict[str, Any]) -> str:
+    """Newton iterations, with those of failed attempts (cut steps) in brackets."""
+    failed = result.get("failed", 0)
+    return f"{result['iterations']}" + (f" (+{failed})" if failed else "")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -92,9 +100,9 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(
             [
                 Path(path).stem, r["factorisation"], f"{1e3 * r['setup']:.0f}",
-                f"{1e3 * r['solve']:.1f}", r["iterations"],
+                f"{1e3 * r['solve']:.1f}", _its(r),
                 f"{1e3 * r['solve'] / r['iterations']:.2f}",
-                f"{1e3 * lu['solve']:.1f}", lu["iterations"],
+                f"{1e3 * lu['solve']:.1f}", _its(lu),
             ]
         )  # fmt: skip
     command = " ".join([".venv/bin/python", "benchmarks/bench_scenes.py", *sys.argv[1:]])
