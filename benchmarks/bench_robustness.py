@@ -18,9 +18,10 @@ problem) and also in 3D (``formulation = "3d"``), in this one process, one after
   the tip force's moment about the hinge (the statics of the second link), both over
   the force times L.
 * **Hinge branches.** The same links under forces 0.1 to 10 EI / L^2 with hinges of 1e-4 to
-  1 EI / L, both laws: how many end with the link along the force (the stable branch; a
-  link against it, or wound a turn further with the linear law, is another equilibrium)
-  and with the planar and 3D answers alike (1e-6).
+  1 EI / L, and chains of 3 and 5 links (hinges of 1e-3 to 1 EI / L), both laws: how many
+  end with every link along the force (the stable branch; a link against it, folded back,
+  or wound a turn further with the linear law, is another equilibrium) and with the planar
+  and 3D answers alike (1e-6).
 * **Turns.** The roll-up of a unit cantilever by a dead end moment 2 pi k EI / L, k = 1, 4,
   16 turns (P3, 16 elements and 4 load steps per turn). Error: the distance of the tip from
   the clamp, where the closed circles end, over L.
@@ -192,40 +193,50 @@ def hinge(quick: bool) -> str:
     return markdown_table(headers, rows)
 
 
-def branches(quick: bool) -> str:
-    """The hinge-branch sweep's table: which equilibrium each formulation ends on."""
+def _branch(links: int, law: str, force: float, kappa: float) -> tuple[bool, bool, int, float]:
+    """One chain of ``links`` unit links, planar and 3D: (alike, every link along the force
+    in both, Newton iterations with failed ones, seconds)."""
     import numpy as np
     from cases import isotropic, straight_chain
 
-    kappas = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.3, 1.0)
-    forces = (0.5, 10.0) if quick else (0.1, 0.5, 2.0, 10.0)
+    scene = straight_chain(
+        lengths=[1.0] * links, elements=4, section=isotropic(EI=1.0, EA=1e4),
+        kinds=["revolute"] * (links - 1), stiffness=kappa, law=law, force=(0.0, force, 0.0),
+    )  # fmt: skip
+    tips, along, iterations, seconds = [], True, 0, 0.0
+    for formulation in FORMULATIONS:
+        problem, report, t = _solve(scene, formulation)
+        seconds += t
+        iterations += report.newton_iterations + report.failed_iterations
+        tips.append(problem.end_state(f"b{links - 1}", "end")[0] if report.converged else None)
+        for b in range(1, links):
+            start = problem.end_state(f"b{b}", "start")[0]
+            end = problem.end_state(f"b{b}", "end")[0]
+            along = along and report.converged and bool(end[1] - start[1] > 0)
+    alike = all(t is not None for t in tips) and float(np.linalg.norm(tips[0] - tips[1])) < 1e-6
+    return alike, along, iterations, seconds
+
+
+def branches(quick: bool) -> str:
+    """The hinge-branch sweep's table: which equilibrium the formulations end on."""
+    sweeps = [
+        (2, (0.5, 10.0) if quick else (0.1, 0.5, 2.0, 10.0),
+         (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.3, 1.0)),
+        (3, (1.0, 10.0) if quick else (0.1, 1.0, 10.0), (1e-3, 1e-2, 0.1, 1.0)),
+        (5, (1.0, 10.0) if quick else (0.1, 1.0, 10.0), (1e-3, 1e-2, 0.1, 1.0)),
+    ]  # fmt: skip
     rows = []
-    for law in ("sine", "linear"):
-        for force in forces:
-            agree, along = 0, dict.fromkeys(FORMULATIONS, 0)
-            seconds, iterations = 0.0, 0
-            for kappa in kappas:
-                scene = straight_chain(
-                    lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4),
-                    kinds=["revolute"], stiffness=kappa, law=law, force=(0.0, force, 0.0),
-                )  # fmt: skip
-                tips = {}
-                for formulation in FORMULATIONS:
-                    problem, report, t = _solve(scene, formulation)
-                    seconds += t
-                    iterations += report.newton_iterations + report.failed_iterations
-                    tip = problem.end_state("b1", "end")[0]
-                    joint = problem.end_state("b1", "start")[0]
-                    tips[formulation] = tip if report.converged else None
-                    along[formulation] += bool(report.converged and tip[1] - joint[1] > 0)
-                a, b = (tips[f] for f in FORMULATIONS)
-                agree += a is not None and b is not None and float(np.linalg.norm(a - b)) < 1e-6
-            rows.append([
-                law, f"{force:g}", len(kappas), agree,
-                *(along[f] for f in FORMULATIONS), iterations, f"{seconds:.2f}",
-            ])  # fmt: skip
-    headers = ["law", "F L² / EI", "hinges (κ L / EI = 1e-4 … 1)", "planar = 3D",
-               "link along the force: auto", "3d", "Newton its (all)", "time s"]  # fmt: skip
+    for links, forces, kappas in sweeps:
+        for law in ("sine", "linear"):
+            for force in forces:
+                runs = [_branch(links, law, force, kappa) for kappa in kappas]
+                rows.append([
+                    links, law, f"{force:g}", len(runs), sum(r[0] for r in runs),
+                    sum(r[1] for r in runs), sum(r[2] for r in runs),
+                    f"{sum(r[3] for r in runs):.2f}",
+                ])  # fmt: skip
+    headers = ["links", "law", "F L² / EI", "hinge stiffnesses", "planar = 3D",
+               "every link along the force (both)", "Newton its (all)", "time s"]  # fmt: skip
     return markdown_table(headers, rows)
 
 
@@ -260,7 +271,7 @@ def main() -> None:
     tables = [
         ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
         ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
-        ("Hinge branches (two links, revolute, both laws)", branches(args.quick)),
+        ("Hinge branches (chains of 2, 3 and 5 links, revolute, both laws)", branches(args.quick)),
         ("Turns (roll-up by an end moment)", turns(args.quick)),
     ]
     command = " ".join([".venv/bin/python", "benchmarks/bench_robustness.py", *sys.argv[1:]])

@@ -61,7 +61,7 @@ KERNEL_FLAGS = ["-O1", "-g0", "-funsafe-math-optimizations", "-fno-math-errno"]
 
 #: The largest turn of a node in one Newton step where the loads swing a spring far (rad):
 #: see :meth:`Solver._limit_turns`.
-MAX_TURN = 1.0
+MAX_TURN = 0.75
 
 
 def jit_options() -> dict[str, Any]:
@@ -239,13 +239,15 @@ class Solver:
         about twice its length. :meth:`_load_path` switches it on where the loads swing a
         spring of any stiffness by more than a radian per load step
         (:meth:`ChainProblem.soft_swing` over every spring). There an unlimited first
-        step, the link turned by its linear response F L / k, carried the link past its
-        unstable equilibrium to the other branch, or a turn further, which with a linear
-        spring law is another equilibrium. Over 80 scenes of a hinged link (κ from 1e-4 to
-        1 EI/L, forces from 0.1 to 10 EI/L^2, both laws) the planar and the 3D problems
-        disagreed in 18, and 16 of the 160 solves ended with the link against the force;
-        with the limit they agree in all, every link along the force. Off elsewhere: on
-        the elastica, without springs, it cost iterations (14 to 18 with a limit of 1 rad).
+        step, the link turned by its linear response F L / k, carried links past their
+        unstable equilibria: to the branch against the force, folded back, or a turn
+        further, which with a linear spring law is another equilibrium
+        (``benchmarks/bench_robustness.py``, "Hinge branches": 18 of 80 two-link scenes
+        had planar and 3D answers apart, 16 of their 160 solves a link against the force).
+        With the limit every one of its scenes ends on the stable branch, planar and 3D
+        alike. A limit of 1 rad left a 5-link chain folded (planar), 0.5 rad cost a
+        quarter more iterations, 0.25 rad failed. Off elsewhere: on the elastica, without
+        springs, it cost iterations (14 to 18 with 1 rad).
         """
         problem = self.problem
         size, _, rotation = problem.node_layout

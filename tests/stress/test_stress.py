@@ -213,6 +213,29 @@ def test_moderately_soft_hinge_ends_on_the_stable_branch(law, force, kappa):
     assert np.linalg.norm(tips["auto"] - tips["3d"]) < 1e-8
 
 
+@pytest.mark.mpi
+def test_five_soft_links_all_turn_with_the_force():
+    """Five links on hinges of 0.1 EI/L under 10 EI/L^2: with Newton's turns limited to a
+    radian the planar problem ended with the last link folded back against the force (an
+    unstable equilibrium of the sine law, 2 short of the tip's height); at 0.75 rad every
+    link follows the force, planar and 3D alike."""
+    tips = {}
+    for formulation in ("auto", "3d"):
+        scene = straight_chain(
+            lengths=[1.0] * 5, elements=4, section=isotropic(EI=1.0, EA=1e4),
+            kinds=["revolute"] * 4, stiffness=0.1, force=(0.0, 10.0, 0.0),
+        )  # fmt: skip
+        solver = dataclasses.replace(scene.solver, formulation=formulation)
+        problem, report = solve(dataclasses.replace(scene, solver=solver))
+        assert report.converged, report.message
+        for b in range(1, 5):
+            start, _ = problem.end_state(f"b{b}", "start")
+            end, _ = problem.end_state(f"b{b}", "end")
+            assert end[1] - start[1] > 0.99  # along the force
+        tips[formulation] = problem.end_state("b4", "end")[0]
+    assert np.linalg.norm(tips["auto"] - tips["3d"]) < 1e-8
+
+
 def test_soft_swing_is_the_linear_turn_of_the_softest_spring():
     """Solver's cue for the homotopy: the reference moment about a soft spring over k."""
     from fenicsbeam.solver import discretise
