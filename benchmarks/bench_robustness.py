@@ -46,6 +46,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests" / "verification"))
 from common import load_average, machine, markdown_table  # noqa: E402
+from peers.run import rod_end  # noqa: E402  (the Reissner rod's RK4 shooting)
 
 FORMULATIONS = ("auto", "3d")
 
@@ -77,44 +78,16 @@ def _row(label: list[Any], scene: Any, report: Any, seconds: float, *errors: flo
     ]
 
 
-def _rod_end(m0: float, alpha: float, EA: float, GA: float, n: int) -> tuple[float, float, float]:
-    """The unit Reissner rod (EI = 1) from its clamp with moment m0: (x, y, m) at its end.
-
-    The internal force is the tip's (0, alpha) everywhere: with the tangent angle theta,
-    r' = (1 + N / EA) t + V / GA n (N = alpha sin theta, V = alpha cos theta), theta' = m,
-    m' = -alpha x'. Classical RK4 on n steps.
-    """
-
-    def rhs(theta: float, m: float) -> tuple[float, float, float, float]:
-        c, s = math.cos(theta), math.sin(theta)
-        stretch, shear = 1 + alpha * s / EA, alpha * c / GA
-        dx = stretch * c - shear * s
-        return dx, stretch * s + shear * c, m, -alpha * dx
-
-    h = 1.0 / n
-    x = y = theta = 0.0
-    m = m0
-    for _ in range(n):
-        k1 = rhs(theta, m)
-        k2 = rhs(theta + h / 2 * k1[2], m + h / 2 * k1[3])
-        k3 = rhs(theta + h / 2 * k2[2], m + h / 2 * k2[3])
-        k4 = rhs(theta + h * k3[2], m + h * k3[3])
-        x, y, theta, m = (
-            v + h / 6 * (a + 2 * b + 2 * c + d)
-            for v, a, b, c, d in zip((x, y, theta, m), k1, k2, k3, k4, strict=True)
-        )
-    return x, y, m
-
-
 def _clamp_moment(alpha: float, EA: float, GA: float, steps: int, guess: float) -> float:
     """The clamp moment that leaves the rod's tip moment-free: the secant method from guess."""
     a, b = guess, guess * 1.01 + 1e-12
-    fa, fb = _rod_end(a, alpha, EA, GA, steps)[2], _rod_end(b, alpha, EA, GA, steps)[2]
+    stiffness = (1.0, EA, GA)
+    fa, fb = rod_end(a, alpha, stiffness, steps)[2], rod_end(b, alpha, stiffness, steps)[2]
     for _ in range(50):
         if fb == fa or abs(b - a) <= 1e-15 * max(abs(b), 1.0):
             break
         a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
-        fb = _rod_end(b, alpha, EA, GA, steps)[2]
+        fb = rod_end(b, alpha, stiffness, steps)[2]
     return b
 
 
@@ -133,7 +106,7 @@ def rod_tip(alpha: float, EA: float, GA: float, n: int = 1000) -> tuple[float, f
     tips = []
     for steps in (n, 2 * n):
         m0 = _clamp_moment(alpha, EA, GA, steps, m0)
-        tips.append(_rod_end(m0, alpha, EA, GA, steps)[:2])
+        tips.append(rod_end(m0, alpha, (1.0, EA, GA), steps)[:2])
     x, y = ((16 * f - c) / 15 for f, c in zip(tips[1], tips[0], strict=True))
     return x, y
 

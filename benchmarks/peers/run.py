@@ -40,7 +40,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PEERS", "PEER_CASES", "peer_results", "reference_tip", "reissner_elastica_tip"]
+__all__ = [
+    "PEERS", "PEER_CASES", "peer_results", "reference_tip", "reissner_elastica_tip", "rod_end",
+]  # fmt: skip
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -59,7 +61,7 @@ BEND45_TIP = (47.150095525452, 15.68468908838, 53.475478628352)
 ELASTICA = {"length": 1.0, "EI": 1.0, "EA": 1e7, "GA": 1e7}
 
 
-def _rod_end(
+def rod_end(
     m0: float, force: float, stiffness: tuple[float, float, float], n: int
 ) -> tuple[float, float, float]:
     """Integrate the planar Reissner rod from the clamp with moment m0; returns (x, y, m) at L.
@@ -107,15 +109,15 @@ def reissner_elastica_tip(
 
     def tip(steps: int) -> tuple[float, float]:
         a, b = 0.45 * alpha, 0.46 * alpha
-        fa, fb = _rod_end(a, alpha, stiffness, steps)[2], _rod_end(b, alpha, stiffness, steps)[2]
+        fa, fb = rod_end(a, alpha, stiffness, steps)[2], rod_end(b, alpha, stiffness, steps)[2]
         for _ in range(50):
             if fb == fa:
                 break
             a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
-            fb = _rod_end(b, alpha, stiffness, steps)[2]
+            fb = rod_end(b, alpha, stiffness, steps)[2]
             if abs(b - a) < 1e-15 * abs(b):
                 break
-        x, y, _ = _rod_end(b, alpha, stiffness, steps)
+        x, y, _ = rod_end(b, alpha, stiffness, steps)
         return x, y
 
     coarse, fine = tip(n), tip(2 * n)
