@@ -744,7 +744,8 @@ def _convergence_test(
     of magnitude, the stretch of a linearised rotation). Newton has then left the basin of
     the answer (a load step too large for the rotations it asks), and the solver cuts the
     step at once instead of after ``max_iterations``. Newton iterations that converge, even
-    slowly, wander within a factor of a few of their best residual.
+    slowly, wander within about ten times their best residual (the elastica's first step:
+    ``tests/unit/test_convergence.py``).
     """
     reason: Any = PETSc.SNES.ConvergedReason
     history: list[float] = []

@@ -190,7 +190,7 @@ def test_moderately_soft_hinge_ends_on_the_stable_branch(law, force, kappa):
     """Hinges of 0.01-0.05 EI/L under 0.5-10 EI/L^2 (a swing F L / k of 17-1000 rad): the
     planar problem ended with the link against the force or wound a turn further (another
     equilibrium with the linear law), the 3D one against the force in two of these; with
-    Newton's steps limited to a radian of turn both end on the stable branch, alike."""
+    Newton's steps limited to 0.75 rad of turn both end on the stable branch, alike."""
     tips = {}
     for formulation in ("auto", "3d"):
         scene = straight_chain(
