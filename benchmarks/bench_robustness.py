@@ -18,7 +18,8 @@ problem) and also in 3D (``formulation = "3d"``), in this one process, one after
   the tip force's moment about the hinge (the statics of the second link), both over
   the force times L.
 * **Hinge branches.** The same links under forces 0.1 to 10 EI / L^2 with hinges of 1e-4 to
-  1 EI / L, and chains of 3 and 5 links (hinges of 1e-3 to 1 EI / L), both laws: how many
+  1 EI / L, chains of 3 and 5 links (hinges of 1e-3 to 1 EI / L), and chains of 1 and 2
+  links on a pivot with a spring of the hinges' stiffness, both laws: how many
   end with every link along the force (the stable branch; a link against it, folded back,
   or wound a turn further with the linear law, is another equilibrium) and with the planar
   and 3D answers alike (1e-6).
@@ -166,16 +167,24 @@ def hinge(quick: bool) -> str:
     return markdown_table(headers, rows)
 
 
-def _branch(links: int, law: str, force: float, kappa: float) -> tuple[bool, bool, int, float]:
+def _branch(
+    links: int, law: str, force: float, kappa: float, base: str = "clamp"
+) -> tuple[bool, bool, int, float]:
     """One chain of ``links`` unit links, planar and 3D: (alike, every link along the force
-    in both, Newton iterations with failed ones, seconds)."""
+    in both, Newton iterations with failed ones, seconds). ``base`` ``"pivot"``: the first
+    link on a pivot with a spring of the hinges' stiffness (linear law) instead of clamped."""
     import numpy as np
     from cases import isotropic, straight_chain
+
+    from fenicsbeam.scene import Support
 
     scene = straight_chain(
         lengths=[1.0] * links, elements=4, section=isotropic(EI=1.0, EA=1e4),
         kinds=["revolute"] * (links - 1), stiffness=kappa, law=law, force=(0.0, force, 0.0),
     )  # fmt: skip
+    if base == "pivot":
+        pivot = Support("b0", "start", "pivot", axis=(0.0, 0.0, 1.0), stiffness=kappa)
+        scene = dataclasses.replace(scene, supports=(pivot,))
     tips, along, iterations, seconds = [], True, 0, 0.0
     for formulation in FORMULATIONS:
         problem, report, t = _solve(scene, formulation)
@@ -192,23 +201,26 @@ def _branch(links: int, law: str, force: float, kappa: float) -> tuple[bool, boo
 
 def branches(quick: bool) -> str:
     """The hinge-branch sweep's table: which equilibrium the formulations end on."""
-    sweeps = [
-        (2, (0.5, 10.0) if quick else (0.1, 0.5, 2.0, 10.0),
+    few = (1.0, 10.0) if quick else (0.1, 1.0, 10.0)
+    sweeps = [  # (base, links, laws, forces, hinge stiffnesses)
+        ("clamp", 2, ("sine", "linear"), (0.5, 10.0) if quick else (0.1, 0.5, 2.0, 10.0),
          (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.3, 1.0)),
-        (3, (1.0, 10.0) if quick else (0.1, 1.0, 10.0), (1e-3, 1e-2, 0.1, 1.0)),
-        (5, (1.0, 10.0) if quick else (0.1, 1.0, 10.0), (1e-3, 1e-2, 0.1, 1.0)),
+        ("clamp", 3, ("sine", "linear"), few, (1e-3, 1e-2, 0.1, 1.0)),
+        ("clamp", 5, ("sine", "linear"), few, (1e-3, 1e-2, 0.1, 1.0)),
+        ("pivot", 1, ("sine",), few, (1e-3, 1e-2, 0.1, 1.0)),
+        ("pivot", 2, ("sine",), few, (1e-3, 1e-2, 0.1, 1.0)),
     ]  # fmt: skip
     rows = []
-    for links, forces, kappas in sweeps:
-        for law in ("sine", "linear"):
+    for base, links, laws, forces, kappas in sweeps:
+        for law in laws:
             for force in forces:
-                runs = [_branch(links, law, force, kappa) for kappa in kappas]
+                runs = [_branch(links, law, force, kappa, base) for kappa in kappas]
                 rows.append([
-                    links, law, f"{force:g}", len(runs), sum(r[0] for r in runs),
-                    sum(r[1] for r in runs), sum(r[2] for r in runs),
+                    base, links, law if links > 1 else "—", f"{force:g}", len(runs),
+                    sum(r[0] for r in runs), sum(r[1] for r in runs), sum(r[2] for r in runs),
                     f"{sum(r[3] for r in runs):.2f}",
                 ])  # fmt: skip
-    headers = ["links", "law", "F L² / EI", "hinge stiffnesses", "planar = 3D",
+    headers = ["base", "links", "hinge law", "F L² / EI", "stiffnesses", "planar = 3D",
                "every link along the force (both)", "Newton its (all)", "time s"]  # fmt: skip
     return markdown_table(headers, rows)
 
@@ -244,7 +256,7 @@ def main() -> None:
     tables = [
         ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
         ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
-        ("Hinge branches (chains of 2, 3 and 5 links, revolute, both laws)", branches(args.quick)),
+        ("Hinge branches (chains of 1 to 5 links, clamped or on a pivot)", branches(args.quick)),
         ("Turns (roll-up by an end moment)", turns(args.quick)),
     ]
     command = " ".join([".venv/bin/python", "benchmarks/bench_robustness.py", *sys.argv[1:]])
