@@ -4,7 +4,7 @@ Run (warm JIT cache; about 1 min, ``--quick`` a third of it)::
 
     .venv/bin/python benchmarks/bench_robustness.py [--quick]
 
-Four sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
+Five sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
 problem) and also in 3D (``formulation = "3d"``), in this one process, one after the other:
 
 * **Slenderness and load.** A unit cantilever of rectangular section, L/h from 10 to 3e5
@@ -23,6 +23,9 @@ problem) and also in 3D (``formulation = "3d"``), in this one process, one after
   end with every link along the force (the stable branch; a link against it, folded back,
   or wound a turn further with the linear law, is another equilibrium) and with the planar
   and 3D answers alike (1e-6).
+* **Slides.** Two links on a prismatic or cylindrical joint along them, an axial spring of
+  1e-4 to 1e8 (force per length; EA of the links 1e4), a unit axial tip force: the slide
+  against F / kappa, to its relative error.
 * **Turns.** The roll-up of a unit cantilever by a dead end moment 2 pi k EI / L, k = 1, 4,
   16 turns (P3, 16 elements and 4 load steps per turn). Error: the distance of the tip from
   the clamp, where the closed circles end, over L.
@@ -225,6 +228,32 @@ def branches(quick: bool) -> str:
     return markdown_table(headers, rows)
 
 
+def slides(quick: bool) -> str:
+    """The slide sweep's table: prismatic and cylindrical joints from soft to stiff."""
+    from cases import isotropic, straight_chain
+
+    kappas = (1e-4, 1.0, 1e8) if quick else (1e-4, 1e-3, 1e-2, 1.0, 1e4, 1e8)
+    rows = []
+    for kind in ("prismatic", "cylindrical"):
+        for kappa in kappas:
+            # the axial spring of either kind; a cylindrical joint's rotation has a unit spring
+            options = {"axial_stiffness": kappa, "rotational_stiffness": 1.0}
+            scene = straight_chain(
+                lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4), kinds=[kind],
+                axis=(1.0, 0.0, 0.0), stiffness=kappa, force=(1.0, 0.0, 0.0),
+                **(options if kind == "cylindrical" else {}),
+            )  # fmt: skip
+            for formulation in FORMULATIONS:
+                problem, report, seconds = _solve(scene, formulation)
+                slide = problem.joint_state("j0").slide
+                error = abs(slide - 1.0 / kappa) * kappa if report.converged else math.nan
+                label = [kind, f"{kappa:g}", f"{1.0 / kappa:g}", formulation, f"{slide:.6g}"]
+                rows.append(_row(label, scene, report, seconds, error))
+    headers = ["joint", "κ_a (force / length)", "F / κ_a", "formulation", "slide", "converged",
+               "load steps", "Newton its", "time s", "|slide − F/κ_a| κ_a / F"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
 def turns(quick: bool) -> str:
     """The roll-up sweep's table."""
     import numpy as np
@@ -257,6 +286,7 @@ def main() -> None:
         ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
         ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
         ("Hinge branches (chains of 1 to 5 links, clamped or on a pivot)", branches(args.quick)),
+        ("Slides (prismatic and cylindrical joints, an axial force)", slides(args.quick)),
         ("Turns (roll-up by an end moment)", turns(args.quick)),
     ]
     command = " ".join([".venv/bin/python", "benchmarks/bench_robustness.py", *sys.argv[1:]])
