@@ -230,6 +230,36 @@ class Solver:
         self._turn_limit = self._limit_turns()
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
 
+    def _group_ranges(self) -> list[tuple[int, int]]:
+        """The groups' owned parts of Newton's vectors (local array ranges)."""
+        blocks: Any = self._nlp.b.getAttr("_blocks")
+        if blocks is None:  # one group: the vector is its owned dofs
+            return [(0, self._nlp.b.getLocalSize())]
+        offsets = blocks[0]
+        return [(int(offsets[i]), int(offsets[i + 1])) for i in range(len(self.problem.groups))]
+
+    def _coordinate_scale(self) -> Callable[[PETSc.SNES], float]:
+        """The largest displacement over the scene's length, at least 1 (collective).
+
+        The residual's round-off grows with the coordinates: a strain is a difference of
+        neighbouring positions over the element's length, so it carries eps |u| / h. The
+        round-off floor (:meth:`_round_off_floor`) assumes coordinates of the scene's size;
+        the convergence test scales it by this where they are larger (a slide of thousands
+        of lengths: ``bench_robustness.py``'s "Slides").
+        """
+        size, displacement, _ = self.problem.node_layout
+        ranges = self._group_ranges()
+        comm = self.problem.beam_mesh.comm
+        length = sum(c.length for c in self.problem.beam_mesh.curves)
+
+        def scale(snes: PETSc.SNES) -> float:  # (not a method: the SNES keeps it)
+            x = snes.getSolution().getArray(readonly=True)
+            local = [np.abs(x[a:b].reshape(-1, size)[:, displacement]) for a, b in ranges]
+            largest = max((float(u.max(initial=0.0)) for u in local), default=0.0)
+            return max(1.0, comm.allreduce(largest, op=MPI.MAX) / length)
+
+        return scale
+
     def _limit_turns(self) -> dict[str, bool]:
         """Install the Newton-step limit of far-swung springs; returns its switch.
 
@@ -252,12 +282,7 @@ class Solver:
         problem = self.problem
         size, _, rotation = problem.node_layout
         factor = 1.0 if rotation.stop - rotation.start == 1 else 2.0
-        blocks: Any = self._nlp.b.getAttr("_blocks")
-        if blocks is None:  # one group: the vector is its owned dofs
-            ranges = [(0, self._nlp.b.getLocalSize())]
-        else:
-            offsets = blocks[0]
-            ranges = [(int(offsets[i]), int(offsets[i + 1])) for i in range(len(problem.groups))]
+        ranges = self._group_ranges()
         comm = problem.beam_mesh.comm
         switch = {"on": False}
 
@@ -306,7 +331,10 @@ class Solver:
         """
         opts = self.problem.scene.solver
         limit = opts.max_iterations if max_iterations is None else max_iterations
-        return _convergence_test(opts.rtol * self.force_scale, self._floor, opts.stol, limit)
+        return _convergence_test(
+            opts.rtol * self.force_scale, self._floor, opts.stol, limit,
+            coordinates=self._coordinate_scale(),
+        )  # fmt: skip
 
     def stability(self) -> int:
         """Unstable modes of the current state (collective).
@@ -722,8 +750,9 @@ def _newton_matrix(J: Any, A: PETSc.Mat | None) -> Iterator[None]:
 
 
 def _convergence_test(
-    atol: float, floor: float, stol: float, max_iterations: int
-) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:
+    atol: float, floor: float, stol: float, max_iterations: int,
+    coordinates: Callable[[PETSc.SNES], float] | None = None,
+) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:  # fmt: skip
     """Residual below ``atol``, a Newton step below ``stol`` of x, or stagnation at round-off.
 
     ``atol`` is ``rtol`` times the residual of the full load in the reference configuration:
@@ -738,6 +767,11 @@ def _convergence_test(
     iterations per load step. (One step that fails to halve a residual at the floor is
     enough: the next is round-off again. Waiting for two cost the 1000-beam chain one
     iteration per load step, 14 against 12.)
+
+    ``coordinates(snes)``, when given, is the factor (at least 1) by which the current
+    coordinates exceed the scene's size; the floor grows with it. It is asked for only
+    when the residual is above 1000 floors of the scene's size (the residual is the same
+    on every rank, so every rank asks: it is collective).
 
     A Newton solve that blows up stops early: when a residual is 100 times the least one
     since the first iteration (the start left out: the first step often jumps up by orders
@@ -762,10 +796,13 @@ def _convergence_test(
             return reason.DIVERGED_FUNCTION_NANORINF
         if fnorm <= atol:
             return reason.CONVERGED_FNORM_ABS
+        level = floor  # (the floor at the current coordinates: see above)
+        if coordinates is not None and fnorm > 1e3 * floor:
+            level = floor * coordinates(snes)
         # (a tiny step alone is not enough: after a singular step |x| may be huge)
-        if it > 0 and step <= stol * xnorm and fnorm <= 1e3 * max(atol, floor):
+        if it > 0 and step <= stol * xnorm and fnorm <= 1e3 * max(atol, level):
             return reason.CONVERGED_SNORM_RELATIVE
-        at_floor = fnorm <= 1e3 * floor and step <= 1e-6 * xnorm
+        at_floor = fnorm <= 1e3 * level and step <= 1e-6 * xnorm
         stagnant = it > 0 and fnorm > 0.5 * history[-2]
         quadratic = it > 1 and step <= 1e-8 * xnorm and step <= 1e-2 * steps[-2]
         if at_floor and (stagnant or quadratic):

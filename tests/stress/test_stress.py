@@ -236,6 +236,23 @@ def test_five_soft_links_all_turn_with_the_force():
     assert np.linalg.norm(tips["auto"] - tips["3d"]) < 1e-8
 
 
+@pytest.mark.mpi
+@pytest.mark.parametrize("kind", ["prismatic", "cylindrical"])
+def test_a_slide_of_ten_thousand_lengths(kind):
+    """An axial spring of 1e-4 and a unit axial force: the slide is F / k = 1e4 L. The
+    residual's round-off grows with the coordinates, and with a floor of the scene's size
+    Newton stalled at 4016 L after 8 step cuts; the floor now follows the displacements."""
+    options = {"axial_stiffness": 1e-4} if kind == "cylindrical" else {"stiffness": 1e-4}
+    scene = straight_chain(
+        lengths=[1.0, 1.0], elements=4, section=isotropic(EI=1.0, EA=1e4), kinds=[kind],
+        axis=(1.0, 0.0, 0.0), force=(1.0, 0.0, 0.0), **options,
+    )  # fmt: skip
+    problem, report = solve(scene)
+    assert report.converged, report.message
+    assert report.failed_iterations == 0
+    assert abs(problem.joint_state("j0").slide - 1e4) < 1e-8
+
+
 def test_soft_swing_is_the_linear_turn_of_the_softest_spring():
     """Solver's cue for the homotopy: the reference moment about a soft spring over k."""
     from fenicsbeam.solver import discretise
