@@ -4,7 +4,7 @@ Run (warm JIT cache; about 1 min, ``--quick`` a third of it)::
 
     .venv/bin/python benchmarks/bench_robustness.py [--quick]
 
-Five sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
+Six sweeps, each scene solved as ``solve`` would (a planar scene by the planar "half-angle"
 problem) and also in 3D (``formulation = "3d"``), in this one process, one after the other:
 
 * **Slenderness and load.** A unit cantilever of rectangular section, L/h from 10 to 3e5
@@ -23,6 +23,9 @@ problem) and also in 3D (``formulation = "3d"``), in this one process, one after
   end with every link along the force (the stable branch; a link against it, folded back,
   or wound a turn further with the linear law, is another equilibrium) and with the planar
   and 3D answers alike (1e-6).
+* **Spherical joints.** Chains of 2 and 3 links on spherical joints with springs of 1e-3
+  to 1 EI / L, forces of 0.1 to 10 EI / L^2 across the links, in and out of a plane (3D):
+  how many end with every link along the force.
 * **Slides.** Two links on a prismatic or cylindrical joint along them, an axial spring of
   1e-4 to 1e8 (force per length; EA of the links 1e4), a unit axial tip force: the slide
   against F / kappa, to its relative error.
@@ -228,6 +231,39 @@ def branches(quick: bool) -> str:
     return markdown_table(headers, rows)
 
 
+def spheres(quick: bool) -> str:
+    """The spherical-joint sweep's table (3D): which equilibrium the chains end on."""
+    import numpy as np
+    from cases import isotropic, straight_chain
+
+    rows = []
+    for links in (2, 3):
+        for direction in ((0.0, 1.0, 0.0), (0.0, 0.6, 0.8)):
+            for force in (1.0, 10.0) if quick else (0.1, 1.0, 10.0):
+                along, iterations, seconds, count = 0, 0, 0.0, 0
+                for kappa in (1e-3, 1e-2, 0.1, 1.0):
+                    scene = straight_chain(
+                        lengths=[1.0] * links, elements=4, section=isotropic(EI=1.0, EA=1e4),
+                        kinds=["spherical"] * (links - 1), axis=None, stiffness=kappa,
+                        force=tuple(force * c for c in direction),
+                    )  # fmt: skip
+                    problem, report, t = _solve(scene, "3d")
+                    count += 1
+                    seconds += t
+                    iterations += report.newton_iterations + report.failed_iterations
+                    ok = report.converged
+                    for b in range(1, links):
+                        start = problem.end_state(f"b{b}", "start")[0]
+                        end = problem.end_state(f"b{b}", "end")[0]
+                        ok = ok and float(np.dot(end - start, direction)) > 0
+                    along += ok
+                rows.append([links, str(direction), f"{force:g}", count, along, iterations,
+                             f"{seconds:.2f}"])  # fmt: skip
+    headers = ["links", "force direction", "F L² / EI", "joint stiffnesses",
+               "every link along the force", "Newton its (all)", "time s"]  # fmt: skip
+    return markdown_table(headers, rows)
+
+
 def slides(quick: bool) -> str:
     """The slide sweep's table: prismatic and cylindrical joints from soft to stiff."""
     from cases import isotropic, straight_chain
@@ -286,6 +322,7 @@ def main() -> None:
         ("Slenderness and load (cantilever, P3 x 16)", slenderness(args.quick)),
         ("Hinge stiffness (two links, revolute, sine law)", hinge(args.quick)),
         ("Hinge branches (chains of 1 to 5 links, clamped or on a pivot)", branches(args.quick)),
+        ("Spherical joints (3D, springs of 1e-3 to 1 EI/L)", spheres(args.quick)),
         ("Slides (prismatic and cylindrical joints, an axial force)", slides(args.quick)),
         ("Turns (roll-up by an end moment)", turns(args.quick)),
     ]
