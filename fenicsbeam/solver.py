@@ -770,7 +770,8 @@ def _convergence_test(
 
     ``coordinates(snes)``, when given, is the factor (at least 1) by which the current
     coordinates exceed the scene's size; the floor grows with it. It is asked for only
-    when the residual is above 1000 floors of the scene's size (the residual is the same
+    where the floor can decide, a residual above 1000 floors of the scene's size that
+    Newton no longer halves or reached by a step below 1e-8 of x (the norms are the same
     on every rank, so every rank asks: it is collective).
 
     A Newton solve that blows up stops early: when a residual is 100 times the least one
@@ -797,7 +798,8 @@ def _convergence_test(
         if fnorm <= atol:
             return reason.CONVERGED_FNORM_ABS
         level = floor  # (the floor at the current coordinates: see above)
-        if coordinates is not None and fnorm > 1e3 * floor:
+        slow = it > 0 and (fnorm > 0.5 * history[-2] or step <= 1e-8 * xnorm)
+        if coordinates is not None and fnorm > 1e3 * floor and slow:
             level = floor * coordinates(snes)
         # (a tiny step alone is not enough: after a singular step |x| may be huge)
         if it > 0 and step <= stol * xnorm and fnorm <= 1e3 * max(atol, level):
