@@ -275,9 +275,9 @@ class Solver:
         (``benchmarks/bench_robustness.py``, "Hinge branches": 18 of 80 two-link scenes
         had planar and 3D answers apart, 16 of their 160 solves a link against the force).
         With the limit every one of its scenes ends on the stable branch, planar and 3D
-        alike. A limit of 1 rad left a 5-link chain folded (planar), 0.5 rad cost a
-        quarter more iterations, 0.25 rad failed. Off elsewhere: on the elastica, without
-        springs, it cost iterations (14 to 18 with 1 rad).
+        alike. A limit of 1 rad left a 5-link chain folded (planar), 0.5 rad cost more
+        iterations, 0.25 rad failed. Off elsewhere: on the elastica, without springs, it
+        cost iterations.
         """
         problem = self.problem
         size, _, rotation = problem.node_layout
