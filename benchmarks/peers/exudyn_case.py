@@ -25,7 +25,7 @@ Cases, with the section data of ``tests/verification/cases.py``:
   along z (2 by default): a 3D helix, rotations past 2 pi. 3D
   ``ObjectBeamGeometricallyExact`` as for the bend. The dead moment's generalised force
   depends on the rotation coordinates: its Jacobian is computed (``computeLoadsJacobian``;
-  without it Newton stalls near a tenth of the load). Tait-Bryan angles (``--nodes Rxyz``)
+  without it Newton stalls early on the path). Tait-Bryan angles (``--nodes Rxyz``)
   and Euler parameters give the same tips; the angles take a tenth of the iterations.
 * ``chain``: the report's two beams (``meshes/report_chain.toml``: aluminium tubes of length
   1 along x, the section data fenicsbeam computes for them), the first clamped, the second
