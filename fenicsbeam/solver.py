@@ -227,7 +227,7 @@ class Solver:
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
-        self._turn_limit = self._limit_turns()
+        self._turn_limit = self._limit_turns()  # (installed by _load_path where needed)
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
 
     def _group_ranges(self) -> list[tuple[int, int]]:
@@ -260,13 +260,13 @@ class Solver:
 
         return scale
 
-    def _limit_turns(self) -> dict[str, bool]:
-        """Install the Newton-step limit of far-swung springs; returns its switch.
+    def _limit_turns(self) -> Callable[[PETSc.Vec, PETSc.Vec], None]:
+        """The Newton-step limit of far-swung springs, a line-search pre-check.
 
-        With ``switch["on"]`` a Newton step is scaled down to turn no node by more than
+        Installed, it scales a Newton step down to turn no node by more than
         :data:`MAX_TURN` (collective). A step in a nodal angle (the planar ``"half-angle"``
         and ``"angle"`` problems) turns the node by as much, one in a unit quaternion by
-        about twice its length. :meth:`_load_path` switches it on where the loads swing a
+        about twice its length. :meth:`_load_path` installs it where the loads swing a
         spring of any stiffness by more than a radian per load step
         (:meth:`ChainProblem.soft_swing` over every spring). There an unlimited first
         step, the link turned by its linear response F L / k, carried links past their
@@ -284,11 +284,8 @@ class Solver:
         factor = 1.0 if rotation.stop - rotation.start == 1 else 2.0
         ranges = self._group_ranges()
         comm = problem.beam_mesh.comm
-        switch = {"on": False}
 
         def limit(x: PETSc.Vec, y: PETSc.Vec) -> None:  # (not a method: the SNES keeps it)
-            if not switch["on"]:
-                return
             step = y.getArray(readonly=True)
             turns = [
                 factor * np.linalg.norm(step[a:b].reshape(-1, size)[:, rotation], axis=1)
@@ -299,8 +296,7 @@ class Solver:
             if turn > MAX_TURN:
                 y.scale(MAX_TURN / turn)
 
-        self.snes.setLineSearchPreCheck(limit)
-        return switch
+        return limit
 
     def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
         """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
@@ -620,7 +616,8 @@ class Solver:
         previous_factor = 0.0
         # Where the loads swing a spring of any stiffness by more than a radian per step,
         # Newton's steps turn no node by more than MAX_TURN (:meth:`_limit_turns`).
-        self._turn_limit["on"] = self.problem.soft_swing(math.inf) > opts.steps
+        far = self.problem.soft_swing(math.inf) > opts.steps  # (off: no call per iteration)
+        self.snes.setLineSearchPreCheck(self._turn_limit if far else None)
         # From the reference configuration Newton's first step turns a link on a soft hinge
         # or pivot by its linear response, F L / k radians: when that may pass a radian it
         # can end on an unstable branch (the planar angle problems did, with the link
