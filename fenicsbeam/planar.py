@@ -736,7 +736,9 @@ class PlanarProblem(ChainProblem):
             dolfinx.fem.functionspace(ref.r0.function_space.mesh, lagrange_element(degree, (2,)))
         )
         beams, node_beam = np.unique(ref.node_beam, return_inverse=True)
+        # (reshaped: a rank may hold no node of this group)
         f0 = np.array([self.beam_mesh.curves[b].frame(np.zeros(1))[0] for b in beams])
+        f0 = f0.reshape(len(beams), 3, 3)
         t = f0[:, :, 2] @ E  # (the tangent at s = 0 in the plane)
         beta = np.arctan2(t[:, 1], t[:, 0])
         # q_e1 = q_n(-beta) q_f0: the frame at s = 0 turned back so that d3 = e1 (all beams

@@ -141,6 +141,17 @@ def odd_joints() -> Scene:
     )  # fmt: skip
 
 
+def lopsided_chain() -> Scene:
+    """A long beam and a one-element link on a sprung hinge: on 2 ranks the link's group has
+    no node on one of them (the planar set-up failed there: an empty array of frames)."""
+    scene = straight_chain(
+        lengths=[1.0, 0.2], elements=1, section=isotropic(), kinds=["revolute"],
+        stiffness=2.0, force=(0.0, -0.5, 0.0),
+    )  # fmt: skip
+    first = dataclasses.replace(scene.beams[0], elements=30)
+    return dataclasses.replace(scene, beams=(first, scene.beams[1]))
+
+
 def mesh_curve() -> Scene:
     """The quarter circle of radius 100 from meshes/quarter_circle.xdmf, an in-plane tip force."""
     section = isotropic(EI=1e6, EA=1e8)
@@ -160,6 +171,7 @@ SCENES = {
     "hanging_chain": hanging_chain,
     "tilted_chain": tilted_chain,
     "odd_joints": odd_joints,
+    "lopsided_chain": lopsided_chain,
 }
 
 
@@ -330,7 +342,7 @@ def test_a_case_whose_section_bends_out_of_the_plane_is_refused():
 
 
 # -- the same answers as 3D -------------------------------------------------------------------
-PARALLEL = ("elastica", "end_stop", "report_chain", "tilted_chain")
+PARALLEL = ("elastica", "end_stop", "report_chain", "tilted_chain", "lopsided_chain")
 
 
 @pytest.mark.parametrize("rotation", ["half-angle", "quaternion"])
