@@ -408,7 +408,7 @@ class _Quaternion:
         return 2 * ufl.atan2(wr, sr), (sr**2 - wr**2) / (sr**2 + wr**2), wr
 
     def gauge(self, w: Any) -> Any:
-        return w[4] * (w[2] ** 2 + w[3] ** 2 - 1)
+        return w[4], w[2] ** 2 + w[3] ** 2 - 1  # (the multiplier, its condition)
 
     def half_angle(self, node: FloatArray) -> tuple[float, float]:
         c, s = node[2], node[3]
@@ -869,6 +869,7 @@ class PlanarProblem(ChainProblem):
         has_pivot = any(s.kind == "pivot" for s in scene.supports)
         energy: list[ufl.Form | None] = []
         gauge: list[ufl.Form | None] = []
+        self._gauge_parts = []
 
         self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
         for i, g in enumerate(self.groups):
@@ -881,9 +882,10 @@ class PlanarProblem(ChainProblem):
                 energy.append(-lf * self.point_moment * g.theta * ds)
             if has_pivot:
                 energy.append(0.5 * self.pivot_stiffness * g.theta**2 * ds)
-            density = rot.gauge(g.w)
-            if density is not None:
-                gauge.append(density * self._dx_nodes(i))
+            parts = rot.gauge(g.w)
+            self._gauge_parts.append(parts)
+            if parts is not None:
+                gauge.append(parts[0] * parts[1] * self._dx_nodes(i))
         if scene.joints:
             energy.append(self._joint_lagrangian())
         self.other_energy: ufl.Form | None = sum_forms(energy)

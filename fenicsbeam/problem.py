@@ -289,6 +289,8 @@ class ChainProblem:
     strain_energy: list[ufl.Form]
     other_energy: ufl.Form | None
     gauge: ufl.Form | None
+    #: per group, the gauge's multiplier and condition at the nodes (``None``: no gauge)
+    _gauge_parts: list[tuple[Any, Any] | None]
     virtual_work: list[ufl.Form | None]
 
     def _node_state(self, beam: int, vertex: int) -> tuple[npt.NDArray[np.float64], ...]:
@@ -322,15 +324,16 @@ class ChainProblem:
                 bcs.append(self._inactive_multiplier_bc(slot, c))
         return bcs
 
-    def residual(self, *, strain: bool = True) -> list[ufl.Form | None]:
+    def residual(self, *, strain: bool = True, gauge: bool = True) -> list[ufl.Form | None]:
         """Stationarity of the Lagrangian minus the moments' virtual work: MODEL.md [P].
 
         One form per unknown (the groups', then the joint multipliers'); ``strain=False``
-        leaves the beams' strain energy out (the rest of the Jacobian of the ``"mip"``
-        tangent), which may leave a form with nothing in it (``None``).
+        leaves the beams' strain energy out and ``gauge=False`` the gauge (the rest of the
+        Jacobian of the ``"mip"`` tangent), which may leave a form with nothing in it
+        (``None``).
         """
         terms = list(self.strain_energy) if strain else []
-        terms += [t for t in (self.other_energy, self.gauge) if t is not None]
+        terms += [t for t in (self.other_energy, self.gauge if gauge else None) if t is not None]
         terms += self._extra_energy
         tests = [g.test for g in self.groups] + [
             ufl.TestFunction(m.function_space) for m in self.multipliers
@@ -340,7 +343,7 @@ class ChainProblem:
         forms: list[ufl.Form | None] = []
         for f, v, vw in zip(self.form_unknowns, tests, self.virtual_work, strict=True):
             F = _derivative(_with_unknown(lagrangian, f, seen), f, v)  # (only f's terms)
-            forms.append(vw if F is None and vw is None else F if vw is None else F - vw)
+            forms.append(F if vw is None else -vw if F is None else F - vw)
         return forms
 
     @property
@@ -393,13 +396,27 @@ class ChainProblem:
         prediction keeps the first iterates of a stiff beam from the huge axial forces of
         the nonlinear strains, and Newton converges in far fewer iterations.
 
+        The gauge :math:`\mu\,c(q)`, :math:`c = |q|^2 - 1` at the nodes, enters the ``"mip"``
+        matrix by its condition's rows and columns only,
+        :math:`\delta\mu\, c'[\Delta] + \Delta\mu\, c'[\delta]`, without the multiplier's
+        curvature :math:`\mu\, c''[\delta, \Delta] = 2\mu\,\delta q\cdot\Delta q`
+        (:meth:`_gauge_tangent`). At an equilibrium :math:`\mu` is the radial part of the
+        node's energy gradient, which vanishes where scaling the node's quaternion leaves
+        the energy unchanged; an iterate's :math:`\mu` takes up the work of the
+        out-of-balance moments on the last step instead, and its curvature then weakens or
+        inverts the rotational stiffness of the next matrix. Without it a 3D roll-up takes a
+        quarter turn per load step (``benchmarks/bench_robustness.py``, "Turns"). With
+        ``stability`` the matrix keeps it: the unstable modes are counted on the exact
+        tangent.
+
         Which blocks are non-zero follows from the joints (a group with itself, two groups
         sharing a joint, a group and the multipliers of its joints); with user-added
         energies, which may couple anything, UFL decides (slower: it expands derivatives).
         """
         mip = self.uses_mip
+        lean = mip and not self.scene.solver.stability and any(self._gauge_parts)
         if mip:
-            F = self.residual(strain=False)
+            F = self.residual(strain=False, gauge=not lean)
         coupled = self._coupling() if not self._extra_energy else None
         seen: dict[int, tuple[ufl.Integral, frozenset[int]]] = {}
         blocks: list[list[ufl.Form | None]] = []
@@ -420,6 +437,8 @@ class ChainProblem:
                     Jij = None if Jij.empty() else Jij
                 if mip and i == j and i < len(self.groups):
                     Jij = sum_forms([Jij, self._strain_tangent(i)])
+                    if lean:
+                        Jij = sum_forms([Jij, self._gauge_tangent(i)])
                 row.append(Jij)
             blocks.append(row)
         return blocks
@@ -459,6 +478,18 @@ class ChainProblem:
                 for (C, e), (_, e_k) in zip(g.strains(g.w), g.strains(previous), strict=True)
             ]
         return made[i]
+
+    def _gauge_tangent(self, i: int) -> ufl.Form | None:
+        """The gauge's block of the ``"mip"`` matrix of group ``i``: no multiplier curvature."""
+        parts = self._gauge_parts[i]
+        if parts is None:
+            return None
+        g = self.groups[i]
+        mu, c = parts
+        trial = ufl.TrialFunction(g.W)
+        bordered = ufl.derivative(mu, g.w, g.test) * ufl.derivative(c, g.w, trial)
+        bordered += ufl.derivative(mu, g.w, trial) * ufl.derivative(c, g.w, g.test)
+        return bordered * self._dx_nodes(i)
 
     def _strain_tangent(self, i: int) -> ufl.Form:
         """The strain energy's block of the ``"mip"`` tangent of group ``i``."""
@@ -1095,9 +1126,12 @@ class BeamProblem(ChainProblem):
         has_dead, has_follower = "dead moment" in terms, "follower moment" in terms
         has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
         self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
+        self._gauge_parts = []
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
-            gauge.append(g.mu * (ufl.dot(g.q_local, g.q_local) - 1) * self._dx_nodes(i))
+            condition = ufl.dot(g.q_local, g.q_local) - 1
+            self._gauge_parts.append((g.mu, condition))
+            gauge.append(g.mu * condition * self._dx_nodes(i))
             if has_f:
                 energy.append(-lf * ufl.dot(self.f, g.u) * jac * dx)
             if has_force:

@@ -41,18 +41,26 @@ def test_six_full_turns_in_the_plane():
     assert np.allclose(frame, np.eye(3)[:, [1, 2, 0]], atol=1e-6)
 
 
-def test_a_quarter_turn_per_step_in_3d_costs_little():
-    """One turn in 4 load steps by the 3D problem: each quarter-turn step blows up Newton
-    (the stretch of a linearised quarter turn) and is cut; the attempts stop as they blow
-    up (they ran to max_iterations: 175 iterations wasted), and the answer is the circle."""
+@pytest.mark.parametrize("tangent", ["mip", "exact"])
+def test_a_quarter_turn_per_step_in_3d(tangent):
+    """One turn in 4 load steps by the 3D problem. The "mip" matrix, without the gauge
+    multiplier's curvature, takes each quarter turn in 6 iterations; with it (the exact
+    tangent, and the "mip" one before) Newton blew up from the second iterate and every step
+    was halved. The blown-up attempts stop at once (they ran to max_iterations: 175
+    iterations wasted). The answer is the circle either way."""
     scene = cantilever(
         elements=16, degree=3, section=isotropic(), moment=(0.0, 0.0, 2 * math.pi), steps=4
     )
-    scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, formulation="3d"))
+    options = dataclasses.replace(scene.solver, formulation="3d", tangent=tangent)
+    scene = dataclasses.replace(scene, solver=options)
     problem, report = solve(scene)
     assert report.converged, report.message
-    assert len(report.steps) == 8  # every step halved
-    assert 0 < report.failed_iterations < scene.solver.max_iterations
+    if tangent == "mip":
+        assert len(report.steps) == 4 and report.failed_iterations == 0
+        assert report.newton_iterations <= 28
+    else:
+        assert len(report.steps) == 8  # every step halved: 4 failed attempts
+        assert 0 < report.failed_iterations < 4 * scene.solver.max_iterations / 2
     tip, _ = problem.end_state("beam", "end")
     assert np.linalg.norm(tip) < 1e-7
 

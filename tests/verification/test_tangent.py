@@ -2,7 +2,8 @@
 
 The two tangents share the residual, so they must give the same equilibria to solver
 tolerance, on single beams, chains with joints and planar scenes; at a
-converged state, linearised about itself, the ``"mip"`` matrix *is* the exact tangent; and on
+converged state, linearised about itself, the ``"mip"`` matrix *is* the exact tangent, but for
+the gauge multiplier's curvature, which it leaves out; and on
 slender beams (EA/EI = 1e7 here) it needs far fewer Newton iterations, which is what it is for.
 """
 
@@ -95,8 +96,10 @@ def test_arclength_keeps_the_exact_tangent():
 
 @pytest.mark.parametrize("problem_class", [BeamProblem, PlanarProblem])
 def test_matrix_at_a_converged_state_is_the_exact_tangent(problem_class):
-    """Linearised about itself (``anchor``), the "mip" matrix equals the exact derivative;
-    linearised about the unloaded state, it does not (so the comparison can fail)."""
+    """Linearised about itself (``anchor``), the "mip" matrix equals the exact derivative but
+    for the gauge multiplier's curvature 2 mu I at each node's quaternion (3D: the planar
+    "half-angle" problem has no gauge), which is small at an equilibrium; linearised about
+    the unloaded state, it does not (so the comparison can fail)."""
     scene = straight_chain(
         lengths=[1.0, 1.0], elements=4, section=isotropic(EA=1e4), kinds=["revolute"],
         stiffness=0.5, force=(0.0, 0.5, 0.0),
@@ -121,5 +124,18 @@ def test_matrix_at_a_converged_state_is_the_exact_tangent(problem_class):
     solver.snes.computeJacobian(x, A, A)
     off = dense(A)
     scale = np.abs(matrices["exact"]).max()
-    assert np.abs(matrices["mip"] - matrices["exact"]).max() <= 1e-10 * scale
+    difference = matrices["exact"] - matrices["mip"]
+    curvature = np.diag(difference).copy()
+    assert np.abs(difference - np.diag(curvature)).max() <= 1e-10 * scale
+    nodes = sum(len(f.x.array) for f in problem.unknowns[: len(problem.groups)])
+    size, _, rotation = problem.node_layout
+    by_node = curvature[:nodes].reshape(-1, size)
+    if problem.reduced:  # (no gauge)
+        assert np.abs(curvature).max() <= 1e-10 * scale
+    else:  # 2 mu w on the quaternion's four components, nothing elsewhere
+        assert np.abs(curvature[nodes:]).max() <= 1e-14 * scale
+        assert np.abs(np.delete(by_node, np.r_[rotation], axis=1)).max() <= 1e-14 * scale
+        q = by_node[:, rotation]
+        assert np.abs(q - q[:, :1]).max() <= 1e-12 * scale
+        assert 1e-12 * scale < np.abs(q).max() <= 1e-8 * scale
     assert np.abs(off - matrices["exact"]).max() > 1e-6 * scale
