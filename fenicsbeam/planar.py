@@ -96,6 +96,7 @@ from fenicsbeam.problem import (
 )
 from fenicsbeam.reduced import HalfAnglePredictor, half_angle_nodes
 from fenicsbeam.scene import Joint, Load, Scene, SceneError, check_scene
+from fenicsbeam.signature import integrate
 
 __all__ = ["PLANE_TOLERANCE", "PlanarGroup", "PlanarProblem", "Plane", "is_planar", "plane_of"]
 
@@ -871,21 +872,21 @@ class PlanarProblem(ChainProblem):
         gauge: list[ufl.Form | None] = []
         self._gauge_parts = []
 
-        self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
+        self.strain_energy = [integrate(g.strain_energy_density * jac, g.dx) for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
             if has_f:
-                energy.append(-lf * ufl.dot(self.f, g.u_plane) * jac * dx)
+                energy.append(integrate(-lf * ufl.dot(self.f, g.u_plane) * jac, dx))
             if has_force:
-                energy.append(-lf * ufl.dot(self.point_force, g.u_plane) * ds)
+                energy.append(integrate(-lf * ufl.dot(self.point_force, g.u_plane), ds))
             if has_moment:  # dead and follower moments about n alike: work M delta theta
-                energy.append(-lf * self.point_moment * g.theta * ds)
+                energy.append(integrate(-lf * self.point_moment * g.theta, ds))
             if has_pivot:
-                energy.append(0.5 * self.pivot_stiffness * g.theta**2 * ds)
+                energy.append(integrate(0.5 * self.pivot_stiffness * g.theta**2, ds))
             parts = rot.gauge(g.w)
             self._gauge_parts.append(parts)
             if parts is not None:
-                gauge.append(parts[0] * parts[1] * self._dx_nodes(i))
+                gauge.append(integrate(parts[0] * parts[1], self._dx_nodes(i)))
         if scene.joints:
             energy.append(self._joint_lagrangian())
         self.other_energy: ufl.Form | None = sum_forms(energy)
@@ -930,7 +931,7 @@ class PlanarProblem(ChainProblem):
                     F = ufl.as_vector([L[3 * side], L[3 * side + 1]])
                     M = L[3 * side + 2]
                     density -= lf * (ufl.dot(F, grp.u_plane(rst)) + M * grp.theta(rst))
-            total.append(density * self._dS(i))
+            total.append(integrate(density, self._dS(i)))
         joints = sum_forms(total)
         assert joints is not None
         return joints

@@ -55,6 +55,7 @@ from fenicsbeam.geometry import (
 )
 from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
 from fenicsbeam.scene import Load, Scene, SceneError, check_case, check_scene
+from fenicsbeam.signature import integrate, make_form
 
 __all__ = ["BeamGroup", "BeamProblem", "JointState", "StressPredictor"]
 
@@ -69,11 +70,12 @@ _COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, 
 def sum_forms(forms: Sequence[ufl.Form | None]) -> ufl.Form | None:
     """The sum of ``forms`` (``None`` left out) as one form, ``None`` for none.
 
-    ``a + b + c`` would make (and analyse: UFL walks a form's whole expression to list its
-    constants when it is made) a form per ``+``; this makes one.
+    ``a + b + c`` would make a form per ``+`` (and UFL walks a form's whole expression to
+    list its constants when it makes it); this makes one, which lists them when asked
+    (:func:`fenicsbeam.signature.make_form`).
     """
     integrals = [itg for f in forms if f is not None for itg in f.integrals()]
-    return ufl.Form(integrals) if integrals else None
+    return make_form(integrals) if integrals else None
 
 
 def _with_unknown(
@@ -102,13 +104,17 @@ def _derivative(
 ) -> ufl.Form | None:
     """``ufl.derivative(ufl.Form(integrals), f, v)``, ``None`` for no integrals.
 
-    Made integral by integral: UFL walks the whole expression of every form it makes (to
-    list its constants), and the form of ``integrals`` would be made only to be
+    Made integral by integral: the form of ``integrals`` would be made only to be
     differentiated.
     """
     if not integrals:
         return None
-    return ufl.Form([itg.reconstruct(ufl.derivative(itg.integrand(), f, v)) for itg in integrals])
+    return make_form([itg.reconstruct(ufl.derivative(itg.integrand(), f, v)) for itg in integrals])
+
+
+def _negative(form: ufl.Form) -> ufl.Form:
+    """``-form`` (the same integrals), made by :func:`fenicsbeam.signature.make_form`."""
+    return make_form([-itg for itg in form.integrals()])
 
 
 def _split(
@@ -343,7 +349,7 @@ class ChainProblem:
         forms: list[ufl.Form | None] = []
         for f, v, vw in zip(self.form_unknowns, tests, self.virtual_work, strict=True):
             F = _derivative(_with_unknown(lagrangian, f, seen), f, v)  # (only f's terms)
-            forms.append(F if vw is None else -vw if F is None else F - vw)
+            forms.append(F if vw is None else sum_forms([F, _negative(vw)]))
         return forms
 
     @property
@@ -460,7 +466,7 @@ class ChainProblem:
             density: Any = 0
             for _, e, predicted in self._predicted_stresses(i):
                 density += predicted * ufl.derivative(e, g.w, g.test)
-            work.append(sum_forms([other[i], density * self.jac * g.dx]))
+            work.append(sum_forms([other[i], integrate(density * self.jac, g.dx)]))
         return work + F[G:]
 
     def _predicted_stresses(self, i: int) -> list[tuple[Any, Any, Any]]:
@@ -489,7 +495,7 @@ class ChainProblem:
         trial = ufl.TrialFunction(g.W)
         bordered = ufl.derivative(mu, g.w, g.test) * ufl.derivative(c, g.w, trial)
         bordered += ufl.derivative(mu, g.w, trial) * ufl.derivative(c, g.w, g.test)
-        return bordered * self._dx_nodes(i)
+        return integrate(bordered, self._dx_nodes(i))
 
     def _strain_tangent(self, i: int) -> ufl.Form:
         """The strain energy's block of the ``"mip"`` tangent of group ``i``."""
@@ -500,7 +506,7 @@ class ChainProblem:
             de = ufl.derivative(e, g.w, g.test)
             density += C * ufl.derivative(e, g.w, trial) * de
             density += predicted * ufl.derivative(de, g.w, trial)
-        return density * self.jac * g.dx
+        return integrate(density * self.jac, g.dx)
 
     @staticmethod
     def _slot_functions(
@@ -1125,26 +1131,26 @@ class BeamProblem(ChainProblem):
         has_force = "force" in terms
         has_dead, has_follower = "dead moment" in terms, "follower moment" in terms
         has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
-        self.strain_energy = [g.strain_energy_density * jac * g.dx for g in self.groups]
+        self.strain_energy = [integrate(g.strain_energy_density * jac, g.dx) for g in self.groups]
         self._gauge_parts = []
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
             condition = ufl.dot(g.q_local, g.q_local) - 1
             self._gauge_parts.append((g.mu, condition))
-            gauge.append(g.mu * condition * self._dx_nodes(i))
+            gauge.append(integrate(g.mu * condition, self._dx_nodes(i)))
             if has_f:
-                energy.append(-lf * ufl.dot(self.f, g.u) * jac * dx)
+                energy.append(integrate(-lf * ufl.dot(self.f, g.u) * jac, dx))
             if has_force:
-                energy.append(-lf * ufl.dot(self.point_force, g.u) * ds)
+                energy.append(integrate(-lf * ufl.dot(self.point_force, g.u), ds))
             if has_pivot_spring:
                 phi = 2 * ufl.atan2(g.q_local[3], g.q_local[0])
-                energy.append(0.5 * self.pivot_stiffness * phi**2 * ds)
+                energy.append(integrate(0.5 * self.pivot_stiffness * phi**2, ds))
             if has_dead:
-                work[i].append(lf * ufl.dot(self.dead_moment, kin.spatial_spin(g.q, g.dq)) * ds)
+                spin = kin.spatial_spin(g.q, g.dq)
+                work[i].append(integrate(lf * ufl.dot(self.dead_moment, spin), ds))
             if has_follower:
-                work[i].append(
-                    lf * ufl.dot(self.follower_moment, kin.material_spin(g.q, g.dq)) * ds
-                )
+                spin = kin.material_spin(g.q, g.dq)
+                work[i].append(integrate(lf * ufl.dot(self.follower_moment, spin), ds))
         if scene.joints:
             energy.append(self._joint_lagrangian(work))
         self.other_energy: ufl.Form | None = sum_forms(energy)
@@ -1204,8 +1210,8 @@ class BeamProblem(ChainProblem):
                         Mf = ufl.as_vector([L[9 * side + k] for k in range(6, 9)])
                         moments += ufl.dot(Mf, kin.material_spin(g.q(rst), g.dq(rst)))
                     if has_dead or has_follower:
-                        work[a if side == 0 else b].append(lf * moments * self._dS(i))
-            total.append(density * self._dS(i))
+                        work[a if side == 0 else b].append(integrate(lf * moments, self._dS(i)))
+            total.append(integrate(density, self._dS(i)))
         joints = sum_forms(total)
         assert joints is not None
         return joints

@@ -1,4 +1,4 @@
-"""UFL's form signatures (the JIT cache's keys), the same strings, in fewer passes.
+"""UFL's forms and their signatures (the JIT cache's keys), the same objects, in fewer passes.
 
 A warm set-up spends a third of its time or more on :meth:`ufl.Form.signature`: a chain's
 dozen forms cost 30-50 ms of its 70-90 ms. UFL walks each form's expression five times for
@@ -19,6 +19,14 @@ nodes, hash the same). :func:`sign` does nothing (UFL computes the signature whe
 where the UFL functions it follows are not the ones it was written against, compared by
 the hash of their modules' files (:func:`fast`), or where a form holds what it does not
 handle (base form operators).
+
+UFL also walks a form's whole expression when it makes it, to list its constants. A
+problem's forms are made in pieces (each term a form, summed by block, differentiated), so
+each big expression was walked two or three times before it was signed: 9-16 % of a warm
+set-up (``benchmarks/bench_setup.py``; the README's "Speed").
+:func:`make_form` and :func:`integrate` make forms that list their constants when asked
+instead (:class:`LazyForm`), and :func:`sign` lists them from the terminals it walks anyway.
+They make plain :class:`ufl.Form` objects where :func:`fast` is false.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import ufl
 import ufl.algorithms.analysis
 import ufl.algorithms.signature
 import ufl.corealg.traversal
+import ufl.form
 from ufl.algorithms.domain_analysis import canonicalize_metadata
 from ufl.algorithms.signature import compute_multiindex_hashdata
 from ufl.argument import BaseArgument
@@ -49,7 +58,7 @@ from ufl.coefficient import BaseCoefficient
 from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
-__all__ = ["fast", "sign"]
+__all__ = ["LazyForm", "fast", "integrate", "make_form", "sign"]
 
 #: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
 _DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
@@ -86,6 +95,75 @@ def fast() -> bool:
     return _followed_source() == _WRITTEN_AGAINST
 
 
+class LazyForm(ufl.Form):
+    """A :class:`ufl.Form` that lists its constants when first asked, not when it is made.
+
+    ``Form.__init__`` without its walk of the expression (``extract_constants``); the same
+    form otherwise, equal to the plain form of the same integrals. Made by
+    :func:`make_form` only where :func:`fast` holds: ``ufl/form.py`` is the file this
+    follows.
+    """
+
+    __slots__ = ()
+
+    def __init__(self, integrals: list[ufl.Integral]):
+        ufl.form.BaseForm.__init__(self)
+        if not all(isinstance(itg, ufl.Integral) for itg in integrals):
+            raise ValueError("Expecting list of integrals.")
+        self._integrals = ufl.form._sorted_integrals(integrals)
+        self._integration_domains = None
+        self._domain_numbering = None
+        self._subdomain_data = None
+        self._coefficients = None
+        self._coefficient_numbering = None
+        self._constant_numbering = None
+        self._terminal_numbering = None
+        self._base_form_operators = None
+        self._constants = None  # (listed by constants() or sign())
+        self._hash = None
+        self._signature = None
+        self._cache: dict[Any, Any] = {}
+
+    def constants(self) -> Any:
+        """The constants, sorted by count (UFL's ``extract_constants``)."""
+        if self._constants is None:
+            self._constants = ufl.algorithms.analysis.extract_constants(self)
+        return self._constants
+
+    def equals(self, other: Any) -> bool:
+        """``Form.equals``, for which a form of another class is another form."""
+        if not isinstance(other, ufl.Form):
+            return False
+        if len(self._integrals) != len(other._integrals) or hash(self) != hash(other):
+            return False
+        return all(a == b for a, b in zip(self._integrals, other._integrals, strict=True))
+
+
+def make_form(integrals: list[ufl.Integral]) -> ufl.Form:
+    """``ufl.Form(integrals)``, without UFL's walk of the expression (:class:`LazyForm`)."""
+    return LazyForm(integrals) if fast() else ufl.Form(integrals)
+
+
+def integrate(integrand: ufl.core.expr.Expr, measure: ufl.Measure) -> ufl.Form:
+    """``integrand * measure``, made by :func:`make_form`.
+
+    UFL makes the form (and checks the integrand) where the measure names no domain or
+    several subdomains, or is an intersection, and where the integrand is not a scalar.
+    """
+    subdomain_id, domain = measure.subdomain_id(), measure.ufl_domain()
+    if (
+        not fast() or domain is None or isinstance(subdomain_id, tuple)
+        or measure.intersect_measures() or not isinstance(integrand, ufl.core.expr.Expr)
+        or integrand.ufl_shape or integrand.ufl_free_indices
+    ):  # fmt: skip
+        return integrand * measure  # type: ignore[no-any-return]
+    integral = ufl.Integral(
+        integrand, measure.integral_type(), domain, subdomain_id, measure.metadata(),
+        measure.subdomain_data(),
+    )  # fmt: skip
+    return LazyForm([integral])
+
+
 def sign(form: Any) -> None:
     """Compute and store UFL's signature of the :class:`ufl.Form` ``form``.
 
@@ -114,6 +192,8 @@ def sign(form: Any) -> None:
                     visited.add(op)
                     lifo.append(op)
     unique = list(dict.fromkeys(terminals))
+    if form._constants is None:  # (a LazyForm's, as extract_constants lists them)
+        form._constants = _by_count([t for t in unique if isinstance(t, Constant)])
     if form._arguments is None or form._coefficients is None:
         if not _analyse_arguments(form, unique):
             return
