@@ -20,6 +20,7 @@ import shlex
 import subprocess
 import sys
 import sysconfig
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +42,7 @@ import numpy as np
 import ufl
 import ufl.corealg.dag_traverser
 
-from .signature import sign
+from .signature import sign, structure_key
 
 __all__ = ["compile_parts", "compiled_forms", "forms", "leaves", "no_dispatch_cache"]
 
@@ -171,12 +172,68 @@ def _finish(build: _Build) -> tuple[list[Any], Any]:
 def _module_names(
     part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]
 ) -> tuple[str, list[str], Path]:
-    """A part's module name, its forms' names and its folder of the cache."""
-    name = _module_name(part, options, jit)
-    names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
+    """A part's module name, its forms' names and its folder of the cache.
+
+    Looked up first in the cache's index of structure keys (:func:`_index_entry`), which
+    spares the forms' signatures; found by the signatures, and entered in the index, else.
+    """
+    entry = _index_entry(part, options, jit)
+    found = _read_index(entry, len(part)) if entry is not None else None
+    if found is not None:
+        name, names = found
+    else:
+        name = _module_name(part, options, jit)
+        names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
+        if entry is not None:
+            _write_index(entry, name, names)
     # 256 folders by module: one folder of thousands costs milliseconds per look-up
     cache_dir = Path(jit["cache_dir"]) / hashlib.sha256(name.encode()).hexdigest()[:2]
     return name, names, cache_dir
+
+
+def _index_entry(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> Path | None:
+    """The file of the cache's index that names a part's module, ``None`` without a key.
+
+    Its name is a digest of the forms' structure keys (:func:`.signature.structure_key`:
+    everything their signatures are made of) and of what else FFCx names the module by (its
+    options, the compiler's, FFCx's version and code generation), and UFL's version.
+    """
+    keys = [structure_key(form) for form in part]
+    if any(k is None for k in keys):
+        return None
+    text = ";".join(
+        [
+            *map(str, keys), ffcx_jit._compute_option_signature(options),
+            ffcx_jit._compilation_signature(jit["cffi_extra_compile_args"], jit["cffi_debug"]),
+            str(ffcx.__version__), ffcx.codegeneration.get_signature(), str(ufl.__version__),
+        ]
+    )  # fmt: skip
+    digest = hashlib.blake2b(text.encode("utf-8"), digest_size=32).hexdigest()
+    return Path(jit["cache_dir"]) / "index" / digest[:2] / digest
+
+
+def _read_index(entry: Path, forms: int) -> tuple[str, list[str]] | None:
+    """(module, form names) from an index file, ``None`` where missing or not well formed."""
+    try:
+        lines = entry.read_text().splitlines()
+    except (OSError, UnicodeError):
+        return None
+    if len(lines) != forms + 1 or not lines[0].startswith("libffcx_forms_"):
+        return None
+    if not all(n.startswith("form_") and n.isidentifier() for n in lines[1:]):
+        return None
+    return lines[0], lines[1:]
+
+
+def _write_index(entry: Path, name: str, names: list[str]) -> None:
+    """Enter a part's module in the index (atomically; a cache not writable is left alone)."""
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=entry.parent, delete=False) as scratch:
+            scratch.write("\n".join([name, *names]) + "\n")
+        os.replace(scratch.name, entry)
+    except OSError:
+        pass
 
 
 def _options(jit: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -213,6 +270,8 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
             if objects is not None:
                 done[k] = (objects, module)
                 continue
+            for form in part:  # (FFCx asks for the signatures; an index hit has none)
+                sign(form)
             try:  # (code generation goes on while earlier compilers run)
                 build = _start(part, name, names, cache_dir, options, jit)
             except BaseException:  # (Ctrl-C too: a C file left behind is a lock)

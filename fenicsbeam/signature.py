@@ -58,7 +58,7 @@ from ufl.coefficient import BaseCoefficient
 from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
-__all__ = ["LazyForm", "fast", "integrate", "make_form", "sign"]
+__all__ = ["LazyForm", "fast", "integrate", "make_form", "sign", "structure_key"]
 
 #: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
 _DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
@@ -173,6 +173,95 @@ def sign(form: Any) -> None:
     """
     if form._signature is not None or not fast():
         return
+    analysed = _analyse(form)
+    if analysed is None:
+        return
+    terminal_digest, integral_data = analysed
+    # 3. Each node's hash from its operands' (compute_expression_hashdata), post-order
+    sha = hashlib.sha512
+    digest: dict[int, bytes] = {}
+    hashdata = []
+    for itg, rest in zip(form.integrals(), integral_data, strict=True):
+        root = itg.integrand()
+        stack = [root]
+        while stack:
+            e = stack[-1]
+            key = id(e)
+            if key in digest:
+                stack.pop()
+            elif e._ufl_is_terminal_:
+                digest[key] = terminal_digest[e]
+                stack.pop()
+            else:
+                ops = e.ufl_operands
+                pending = [op for op in ops if id(op) not in digest]
+                if pending:
+                    stack.extend(pending)
+                    continue
+                node = [e._ufl_typecode_, *[digest[id(op)] for op in ops]]
+                digest[key] = sha(str(node).encode("utf-8")).digest()
+                stack.pop()
+        hashdata.append((digest[id(root)], *rest))
+    form._signature = hashlib.sha512(str(hashdata).encode("utf-8")).hexdigest()
+
+
+def structure_key(form: Any) -> str | None:
+    """A digest of what UFL's signature of ``form`` is made of, without UFL's hashing.
+
+    The expression of each integrand as a list of its distinct nodes in post-order, each as
+    its type and the places of its operands, each terminal as UFL's digest of its data
+    (numbered as UFL numbers it), and the rest of each integral's data, in one pass: a
+    third of the time of the signature's node-by-node SHA-512. Nodes are told apart by
+    UFL's equality, as its signature's cache of hashes tells them apart
+    (``compute_expression_hashdata``), so the key does not depend on how the expression
+    shares its nodes (which UFL's caches of small objects, and the garbage collector,
+    decide). Two forms with the same key have the same signature. ``None`` where
+    :func:`sign` would do nothing, or the expression is deeper than Python's recursion.
+    """
+    if not fast():
+        return None
+    analysed = _analyse(form)
+    if analysed is None:
+        return None
+    terminal_digest, integral_data = analysed
+    place: dict[Any, int] = {}  # (by UFL's equality, as its hashes are cached)
+    lines: list[str] = []
+
+    def visit(e: Any) -> int:
+        k = place.get(e)
+        if k is not None:
+            return k
+        if e._ufl_is_terminal_:
+            lines.append("t" + terminal_digest[e].hex())
+        else:
+            ops = ",".join([str(visit(op)) for op in e.ufl_operands])
+            lines.append(f"n{e._ufl_typecode_}:{ops}")
+        k = place[e] = len(place)
+        return k
+
+    try:
+        for itg in form.integrals():
+            lines.append(f"i{visit(itg.integrand())}")
+    except RecursionError:
+        return None
+    lines.append(repr(integral_data))
+    return hashlib.blake2b("\n".join(lines).encode("utf-8"), digest_size=32).hexdigest()
+
+
+#: The key of :func:`_analyse`'s result in a form's ``_cache``.
+_ANALYSED = "fenicsbeam.signature"
+
+
+def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None:
+    """The analysis that :func:`sign` and :func:`structure_key` share (once per form).
+
+    Stores the form's constants, arguments, coefficients and terminal numbering as UFL
+    would; returns UFL's digest of each terminal's data (indices numbered as a pre-order
+    walk first meets them) and each integral's data but its expression's hash. ``None``
+    where UFL would raise or the form holds base form operators.
+    """
+    if _ANALYSED in form._cache:
+        return form._cache[_ANALYSED]  # type: ignore[no-any-return]
     integrals = form.integrals()
     # 1. The unique terminals of each integrand in UFL's pre-order (compute_terminal_hashdata)
     terminals: list[Any] = []
@@ -186,7 +275,7 @@ def sign(form: Any) -> None:
                 terminals.append(e)
                 continue
             if isinstance(e, BaseFormOperator):
-                return
+                return None
             for op in e.ufl_operands:
                 if op not in visited:
                     visited.add(op)
@@ -196,7 +285,7 @@ def sign(form: Any) -> None:
         form._constants = _by_count([t for t in unique if isinstance(t, Constant)])
     if form._arguments is None or form._coefficients is None:
         if not _analyse_arguments(form, unique):
-            return
+            return None
     if form._terminal_numbering is None:
         by_class: dict[type, list[Any]] = {}
         for t in unique:
@@ -218,45 +307,24 @@ def sign(form: Any) -> None:
         elif isinstance(t, _DATA):
             data[t] = t._ufl_signature_data_(renumbering)
         else:  # (UFL raises on it: let it)
-            return
-    # 3. Each node's hash from its operands' (compute_expression_hashdata), post-order
+            return None
     sha = hashlib.sha512
-    digest: dict[int, bytes] = {}
-    hashdata = []
-    for itg in integrals:
-        root = itg.integrand()
-        stack = [root]
-        while stack:
-            e = stack[-1]
-            key = id(e)
-            if key in digest:
-                stack.pop()
-            elif e._ufl_is_terminal_:
-                digest[key] = sha(str([data[e]]).encode("utf-8")).digest()
-                stack.pop()
-            else:
-                ops = e.ufl_operands
-                pending = [op for op in ops if id(op) not in digest]
-                if pending:
-                    stack.extend(pending)
-                    continue
-                node = [e._ufl_typecode_, *[digest[id(op)] for op in ops]]
-                digest[key] = sha(str(node).encode("utf-8")).digest()
-                stack.pop()
-        hashdata.append(
-            (
-                digest[id(root)],
-                itg.ufl_domain()._ufl_signature_data_(renumbering),
-                itg.integral_type(),
-                tuple(
-                    (d._ufl_signature_data_(renumbering), it)
-                    for d, it in itg.extra_domain_integral_type_map().items()
-                ),
-                itg.subdomain_id(),
-                canonicalize_metadata(itg.metadata()),
-            )
+    terminal_digest = {t: sha(str([d]).encode("utf-8")).digest() for t, d in data.items()}
+    integral_data = [
+        (
+            itg.ufl_domain()._ufl_signature_data_(renumbering),
+            itg.integral_type(),
+            tuple(
+                (d._ufl_signature_data_(renumbering), it)
+                for d, it in itg.extra_domain_integral_type_map().items()
+            ),
+            itg.subdomain_id(),
+            canonicalize_metadata(itg.metadata()),
         )
-    form._signature = hashlib.sha512(str(hashdata).encode("utf-8")).hexdigest()
+        for itg in integrals
+    ]
+    form._cache[_ANALYSED] = terminal_digest, integral_data
+    return terminal_digest, integral_data
 
 
 def _by_count(items: list[Any]) -> list[Any]:

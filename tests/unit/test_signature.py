@@ -16,9 +16,10 @@ MESHES = Path(__file__).resolve().parents[2] / "meshes"
 
 
 def _compiled_forms(scene, monkeypatch) -> list[ufl.Form]:
-    """The forms a solver of ``scene`` hands to the JIT, unsigned."""
+    """The forms a solver of ``scene`` hands to the JIT, unsigned (the index not asked)."""
     seen: list[ufl.Form] = []
     monkeypatch.setattr(fenicsbeam.jit, "sign", seen.append)
+    monkeypatch.setattr(fenicsbeam.jit, "_index_entry", lambda part, options, jit: None)
     Solver(discretise(scene, MPI.COMM_WORLD))
     monkeypatch.undo()
     return seen
