@@ -21,7 +21,8 @@ arc length: the exact tangent). Phases:
   Dirichlet conditions;
 * forms (UFL): the energies, the residual, the Newton matrix and the "mip" residual as UFL
   forms;
-* signatures (UFL): the forms' signatures, the JIT cache's keys;
+* signatures, keys (UFL): the forms' structure keys (the JIT cache's index), their
+  signatures where the index has no entry;
 * cache look-up: finding and loading the compiled modules;
 * DOLFINx forms: ``dolfinx.fem.Form`` objects (and the half-angle chain rule's);
 * SNES: the ``NonlinearProblem`` (matrix, vectors, KSP) and the solver's own callbacks;
@@ -60,7 +61,7 @@ PHASES = (
     "spaces and kinematics",
     "checks, data, supports",
     "forms (UFL)",
-    "signatures (UFL)",
+    "signatures, keys (UFL)",
     "cache look-up",
     "DOLFINx forms",
     "SNES",
@@ -121,8 +122,9 @@ def instrument(timer: PhaseTimer) -> None:
         timer.wrap(cls, "_define_forms", "forms (UFL)")
     for name in ("residual", "jacobian", "mip_residual"):
         timer.wrap(problem.ChainProblem, name, "forms (UFL)")
-    timer.wrap(ufl.form.Form, "_compute_signature", "signatures (UFL)")
-    timer.wrap(jit, "sign", "signatures (UFL)")  # (fenicsbeam.signature: UFL's, faster)
+    timer.wrap(ufl.form.Form, "_compute_signature", "signatures, keys (UFL)")
+    timer.wrap(jit, "sign", "signatures, keys (UFL)")  # (fenicsbeam.signature: UFL's, faster)
+    timer.wrap(jit, "structure_key", "signatures, keys (UFL)")  # (the index's)
     timer.wrap(jit, "compiled_forms", "cache look-up")
     timer.wrap(jit, "forms", "DOLFINx forms")
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")
