@@ -208,44 +208,67 @@ def sign(form: Any) -> None:
 def structure_key(form: Any) -> str | None:
     """A digest of what UFL's signature of ``form`` is made of, without UFL's hashing.
 
-    The expression of each integrand as a list of its distinct nodes in post-order, each as
-    its type and the places of its operands, each terminal as UFL's digest of its data
-    (numbered as UFL numbers it), and the rest of each integral's data, in one pass: a
-    third of the time of the signature's node-by-node SHA-512. Nodes are told apart by
-    UFL's equality, as its signature's cache of hashes tells them apart
-    (``compute_expression_hashdata``), so the key does not depend on how the expression
-    shares its nodes (which UFL's caches of small objects, and the garbage collector,
-    decide). Two forms with the same key have the same signature. ``None`` where
-    :func:`sign` would do nothing, or the expression is deeper than Python's recursion.
+    One walk of the integrands lists their distinct nodes in post-order, each as its type
+    and the places of its operands, and each terminal as UFL's digest of its data, the
+    counted terminals numbered as UFL numbers them and the free indices as this walk first
+    meets them (a consistent renaming, as UFL's own numbering is). With the rest of each
+    integral's data, that is what the signature hashes: about a third of the time of the
+    signature's walks and node-by-node SHA-512. Nodes are told apart by UFL's equality, as
+    its signature's cache of hashes tells them apart (``compute_expression_hashdata``), so
+    the key does not depend on how the expression shares its nodes (which UFL's caches of
+    small objects, and the garbage collector, decide). Two forms with the same key have the
+    same signature. The walk stores on the form what :func:`sign` would (constants,
+    arguments, coefficients, terminal numbering). ``None`` where :func:`sign` would do
+    nothing, or the expression is deeper than Python's recursion.
     """
     if not fast():
         return None
-    analysed = _analyse(form)
-    if analysed is None:
-        return None
-    terminal_digest, integral_data = analysed
     place: dict[Any, int] = {}  # (by UFL's equality, as its hashes are cached)
-    lines: list[str] = []
+    nodes: list[Any] = []  # a terminal, or (type code, operands' places)
+    roots: list[int] = []
 
     def visit(e: Any) -> int:
         k = place.get(e)
         if k is not None:
             return k
         if e._ufl_is_terminal_:
-            lines.append("t" + terminal_digest[e].hex())
+            nodes.append(e)
+        elif isinstance(e, BaseFormOperator):
+            raise _Unhandled
         else:
-            ops = ",".join([str(visit(op)) for op in e.ufl_operands])
-            lines.append(f"n{e._ufl_typecode_}:{ops}")
+            nodes.append((e._ufl_typecode_, [visit(op) for op in e.ufl_operands]))
         k = place[e] = len(place)
         return k
 
     try:
-        for itg in form.integrals():
-            lines.append(f"i{visit(itg.integrand())}")
-    except RecursionError:
+        roots = [visit(itg.integrand()) for itg in form.integrals()]
+    except (RecursionError, _Unhandled):
         return None
-    lines.append(repr(integral_data))
+    unique = [e for e in nodes if not isinstance(e, tuple)]
+    renumbering = _store_analysis(form, unique)
+    if renumbering is None:
+        return None
+    sha = hashlib.sha512
+    indices: dict[Any, int] = {}
+    lines: list[str] = []
+    for e in nodes:
+        if isinstance(e, tuple):
+            lines.append(f"n{e[0]}:{','.join(map(str, e[1]))}")
+            continue
+        if isinstance(e, MultiIndex):
+            data = compute_multiindex_hashdata(e, indices)
+        elif isinstance(e, _DATA):
+            data = e._ufl_signature_data_(renumbering)
+        else:  # (UFL raises on it)
+            return None
+        lines.append("t" + sha(str([data]).encode("utf-8")).hexdigest())
+    lines.append(repr(roots))
+    lines.append(repr(_integral_data(form, renumbering)))
     return hashlib.blake2b("\n".join(lines).encode("utf-8"), digest_size=32).hexdigest()
+
+
+class _Unhandled(Exception):
+    """A node :func:`structure_key` does not handle (base form operators)."""
 
 
 #: The key of :func:`_analyse`'s result in a form's ``_cache``.
@@ -253,12 +276,12 @@ _ANALYSED = "fenicsbeam.signature"
 
 
 def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None:
-    """The analysis that :func:`sign` and :func:`structure_key` share (once per form).
+    """What :func:`sign` hashes the expressions with (once per form).
 
-    Stores the form's constants, arguments, coefficients and terminal numbering as UFL
-    would; returns UFL's digest of each terminal's data (indices numbered as a pre-order
-    walk first meets them) and each integral's data but its expression's hash. ``None``
-    where UFL would raise or the form holds base form operators.
+    UFL's digest of each terminal's data (indices numbered as a pre-order walk first meets
+    them) and each integral's data but its expression's hash; stores the form's analysis
+    (:func:`_store_analysis`). ``None`` where UFL would raise or the form holds base form
+    operators.
     """
     if _ANALYSED in form._cache:
         return form._cache[_ANALYSED]  # type: ignore[no-any-return]
@@ -280,7 +303,34 @@ def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None
                 if op not in visited:
                     visited.add(op)
                     lifo.append(op)
-    unique = list(dict.fromkeys(terminals))
+    renumbering = _store_analysis(form, list(dict.fromkeys(terminals)))
+    if renumbering is None:
+        return None
+    # 2. The terminals' data, indices numbered as first met
+    data: dict[Any, Any] = {}
+    indices: dict[Any, int] = {}
+    for t in terminals:
+        if t in data:
+            continue
+        if isinstance(t, MultiIndex):
+            data[t] = compute_multiindex_hashdata(t, indices)
+        elif isinstance(t, _DATA):
+            data[t] = t._ufl_signature_data_(renumbering)
+        else:  # (UFL raises on it: let it)
+            return None
+    sha = hashlib.sha512
+    terminal_digest = {t: sha(str([d]).encode("utf-8")).digest() for t, d in data.items()}
+    analysed = terminal_digest, _integral_data(form, renumbering)
+    form._cache[_ANALYSED] = analysed
+    return analysed
+
+
+def _store_analysis(form: Any, unique: list[Any]) -> dict[Any, int] | None:
+    """Store the form's constants, arguments, coefficients and terminal numbering as UFL would.
+
+    From its distinct terminals, in any order; returns the renumbering of the terminals'
+    data, ``None`` where UFL would raise.
+    """
     if form._constants is None:  # (a LazyForm's, as extract_constants lists them)
         form._constants = _by_count([t for t in unique if isinstance(t, Constant)])
     if form._arguments is None or form._coefficients is None:
@@ -296,21 +346,12 @@ def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None
         }
     renumbering = dict(form.domain_numbering())
     renumbering.update(form._terminal_numbering)
-    # 2. The terminals' data, indices numbered as first met
-    data: dict[Any, Any] = {}
-    indices: dict[Any, int] = {}
-    for t in terminals:
-        if t in data:
-            continue
-        if isinstance(t, MultiIndex):
-            data[t] = compute_multiindex_hashdata(t, indices)
-        elif isinstance(t, _DATA):
-            data[t] = t._ufl_signature_data_(renumbering)
-        else:  # (UFL raises on it: let it)
-            return None
-    sha = hashlib.sha512
-    terminal_digest = {t: sha(str([d]).encode("utf-8")).digest() for t, d in data.items()}
-    integral_data = [
+    return renumbering
+
+
+def _integral_data(form: Any, renumbering: dict[Any, int]) -> list[tuple[Any, ...]]:
+    """Each integral's data in its signature, but its expression's hash."""
+    return [
         (
             itg.ufl_domain()._ufl_signature_data_(renumbering),
             itg.integral_type(),
@@ -321,10 +362,8 @@ def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None
             itg.subdomain_id(),
             canonicalize_metadata(itg.metadata()),
         )
-        for itg in integrals
+        for itg in form.integrals()
     ]
-    form._cache[_ANALYSED] = terminal_digest, integral_data
-    return terminal_digest, integral_data
 
 
 def _by_count(items: list[Any]) -> list[Any]:

@@ -45,8 +45,8 @@ def _by_signature(part: list[ufl.Form]) -> tuple[str, list[str]]:
 
 def test_the_index_names_the_signatures_modules(monkeypatch) -> None:
     """On every part of every demo's scene (3D and planar, both tangents, joints of every kind,
-    arc length): the module found through the index is the one the signatures name, and no
-    key stands for two modules."""
+    arc length): the module found through the index is the one the signatures name, no key
+    stands for two modules, and the forms' analysis stored by the key's walk is UFL's."""
     modules: dict[str, str] = {}
     for path in sorted(MESHES.glob("*.toml")):
         for part in _parts(fenicsbeam.load_scene(path), monkeypatch):
@@ -56,6 +56,15 @@ def test_the_index_names_the_signatures_modules(monkeypatch) -> None:
             found = fenicsbeam.jit._read_index(entry, len(part))
             assert found == _by_signature(part), path.stem
             assert modules.setdefault(entry.name, found[0]) == found[0]
+            for form in part:  # (what the key's walk stores on a form: UFL's analysis)
+                ours = fenicsbeam.signature.make_form(list(form.integrals()))
+                theirs = ufl.Form(form.integrals())
+                assert structure_key(ours) is not None and ours._signature is None
+                assert ours.arguments() == theirs.arguments()
+                assert ours.coefficients() == theirs.coefficients()
+                assert ours.constants() == theirs.constants()
+                assert ours.geometric_quantities() == theirs.geometric_quantities()
+                assert ours.terminal_numbering() == theirs.terminal_numbering()
     assert len(set(modules.values())) == len(modules) > 10
 
 
@@ -104,7 +113,7 @@ def test_no_key_for_an_expression_deeper_than_recursion(monkeypatch) -> None:
     module."""
     part = _parts(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)[0]
     fresh = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
-    assert all(structure_key(f) is not None for f in fresh)  # (analysed: no deep UFL calls)
+    assert all(structure_key(f) is not None for f in fresh)  # (UFL hashes cached from here)
     limit = sys.getrecursionlimit()
     try:
         sys.setrecursionlimit(60)
