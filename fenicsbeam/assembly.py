@@ -115,13 +115,37 @@ class Callbacks:
             return
         self._key = key
         self._cpp_bcs = [bc._cpp_object for bc in self.bcs]
+        self._owned: tuple[npt.NDArray[np.int32], npt.NDArray[Any]] | None = None
         if self._blocked:
             by_block = dolfinx.fem.petsc._bcs_by_block
             self._bcs0 = by_block(self._rows, self.bcs)
             self._bcs1 = by_block(self._cols, self.bcs)
 
+    def _owned_conditions(self, b: PETSc.Vec) -> tuple[npt.NDArray[np.int32], npt.NDArray[Any]]:
+        """One form's conditions as arrays: the owned constrained entries and their values.
+
+        The values are those ``DirichletBC.set`` writes (read when the list of conditions
+        changes: fenicsbeam's conditions hold constants). One numpy operation then does
+        what ``set_bc`` does by a call per condition.
+        """
+        if self._owned is None:
+            values = np.zeros(b.getLocalSize(), dtype=b.getArray(readonly=True).dtype)
+            dofs = []
+            for bc in self.bcs:
+                indices, first_ghost = bc.dof_indices()
+                dofs.append(indices[:first_ghost])
+                bc.set(values, None, 1.0)  # (owned entries only: the array is the owned part)
+            owned = np.unique(np.concatenate([np.empty(0, np.int32), *dofs])).astype(np.int32)
+            self._owned = owned, values[owned]
+        return self._owned
+
     def _violated(self, x: PETSc.Vec, b: PETSc.Vec) -> bool:
         """Whether ``x`` misses a condition's value (collective)."""
+        if not self._blocked:
+            dofs, g = self._owned_conditions(b)
+            missed = not np.array_equal(x.array_r[dofs], g)
+            comm = b.getComm()
+            return bool(missed if comm.getSize() == 1 else comm.tompi4py().allreduce(missed))
         if not self.bcs:
             return False
         if self._scratch is None:
@@ -131,10 +155,7 @@ class Callbacks:
             scratch.setAttr("_blocks", self._blocks)
         with scratch.localForm() as local:
             local.set(0.0)
-        if self._blocked:
-            dolfinx.fem.petsc.set_bc(scratch, self._bcs0, x0=x, alpha=-1.0)
-        else:
-            dolfinx.fem.petsc.set_bc(scratch, self.bcs, x0=x, alpha=-1.0)
+        dolfinx.fem.petsc.set_bc(scratch, self._bcs0, x0=x, alpha=-1.0)
         norm: Any = scratch.norm(_INF)
         return bool(norm > 0.0)
 
@@ -166,7 +187,8 @@ class Callbacks:
             if lift:
                 dolfinx.fem.petsc.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
             b.ghostUpdate(addv=_ADD, mode=_REVERSE)
-            dolfinx.fem.petsc.set_bc(b, self.bcs, x0=x, alpha=-1.0)
+            dofs, g = self._owned_conditions(b)  # (set_bc(b, bcs, x0=x, alpha=-1))
+            b.array_w[dofs] = -(g - x.array_r[dofs])
         b.ghostUpdate(addv=_INSERT, mode=_FORWARD)
 
     def jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:

@@ -961,6 +961,7 @@ class BeamProblem(ChainProblem):
         self.B = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3, 3))), name="B")
         self._assign_sections()
         bases = np.array([orthonormal_basis(pivot_axes.get(i)) for i in range(len(beams))])
+        self._has_pivot_axes = bool(pivot_axes)
         cellwise(self.B, bases[bm.cell_beam])
 
         P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
@@ -1041,7 +1042,7 @@ class BeamProblem(ChainProblem):
         M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
         v = ufl.TestFunction(W)
         _, dq_local, _ = _split(v)
-        dq = ufl.as_vector([dq_local[0], *(self.B * kin.vector_part(dq_local))])
+        dq = self._global(dq_local)
 
         def pairs(Gamma: Any, K: Any) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
             return [(self.C_N[i], Gamma[i]) for i in range(3)] + [
@@ -1060,6 +1061,15 @@ class BeamProblem(ChainProblem):
             dx=self._dx(group.index), test=v, dq=dq, strains=strains,
         )  # fmt: skip
 
+    def _global(self, q_local: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
+        """The quaternion (or its variation) of the unknowns' ``q_local``: vector part ``B q_v``.
+
+        ``B`` is the identity where no beam has a pivot: the forms then leave it out.
+        """
+        if not self._has_pivot_axes:
+            return q_local
+        return ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
+
     def _kinematics(
         self, ref: ReferenceFields, Lambda0: ufl.core.expr.Expr, w: ufl.core.expr.Expr
     ) -> tuple[Any, ...]:
@@ -1070,7 +1080,7 @@ class BeamProblem(ChainProblem):
         curvature, which keeps the forms small.
         """
         u, q_local, _ = _split(w)
-        q = ufl.as_vector([q_local[0], *(self.B * kin.vector_part(q_local))])
+        q = self._global(q_local)
         r = ref.r0 + u
         R = kin.rotation_matrix(q)
         Gamma = Lambda0.T * (R.T * self.d_ds(r) - self.d_ds(ref.r0))
