@@ -22,6 +22,7 @@ import sys
 import sysconfig
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,17 +63,46 @@ def no_dispatch_cache() -> None:
     cheap (a dozen classes); run on import and at each compile or cache look-up (for
     subclasses imported since).
     """
+    for method in _dispatch_methods():
+        method._method_cache = None  # type: ignore[attr-defined]
+
+
+def _dispatch_methods() -> list[functools.singledispatchmethod[Any]]:
+    """UFL's traversers' and FFCx's formatter's ``singledispatchmethod`` objects with a cache.
+
+    CPython 3.13.0-3.13.1's per-instance cache; none on other versions.
+    """
     classes: list[type] = [ffcx.codegeneration.C.formatter.Formatter]
     todo: list[type] = [ufl.corealg.dag_traverser.DAGTraverser]
     while todo:
         cls = todo.pop()
         classes.append(cls)
         todo.extend(cls.__subclasses__())
-    for cls in classes:
-        for attr in vars(cls).values():
-            cache = getattr(attr, "_method_cache", None)  # (None: not there, or switched off)
-            if isinstance(attr, functools.singledispatchmethod) and cache is not None:
-                attr._method_cache = None  # type: ignore[attr-defined]
+    return [
+        attr
+        for cls in classes
+        for attr in vars(cls).values()
+        if isinstance(attr, functools.singledispatchmethod) and hasattr(attr, "_method_cache")
+    ]
+
+
+@contextlib.contextmanager
+def _dispatch_cache() -> Iterator[None]:
+    """A cache of the ``singledispatchmethod`` look-ups for one code generation, then none.
+
+    Without a cache (:func:`no_dispatch_cache`) those versions make and wrap a function at
+    every look-up of such a method: FFCx's code generation for Lee's frame looks one up
+    290 000 times, a second of its compile. A plain dict here, emptied when the code is
+    made, keeps the instances no longer than that.
+    """
+    methods = _dispatch_methods()
+    for method in methods:
+        method._method_cache = {}  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        for method in _dispatch_methods():
+            method._method_cache = None  # type: ignore[attr-defined]
 
 
 def leaves(nested: Any) -> list[ufl.Form]:
@@ -273,7 +303,8 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
             for form in part:  # (FFCx asks for the signatures; an index hit has none)
                 sign(form)
             try:  # (code generation goes on while earlier compilers run)
-                build = _start(part, name, names, cache_dir, options, jit)
+                with _dispatch_cache():
+                    build = _start(part, name, names, cache_dir, options, jit)
             except BaseException:  # (Ctrl-C too: a C file left behind is a lock)
                 c_file = cache_dir / f"{name}.c"
                 os.replace(c_file, c_file.with_suffix(".c.failed"))
