@@ -22,7 +22,8 @@ number of beams.
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from mpi4py import MPI
 
@@ -165,6 +166,21 @@ class BeamMesh:
     joints: list[JointSite]
     slot_meshes: list[tuple[dolfinx.mesh.Mesh, dolfinx.mesh.EntityMap]]
     facet_tags: dolfinx.mesh.MeshTags
+    _spaces: dict[tuple[int, Any], dolfinx.fem.FunctionSpace] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+
+    def space(self, mesh: dolfinx.mesh.Mesh, element: Any) -> dolfinx.fem.FunctionSpace:
+        """``dolfinx.fem.functionspace(mesh, element)``, made once per mesh and element.
+
+        Collective the first time. A problem's fields share their spaces: each new space
+        builds a dofmap, and a set-up made a dozen, several of them of the same element.
+        """
+        key = (id(mesh), element)
+        V = self._spaces.get(key)
+        if V is None:
+            V = self._spaces[key] = dolfinx.fem.functionspace(mesh, element)
+        return V
 
     @property
     def comm(self) -> MPI.Comm:
@@ -342,7 +358,7 @@ class ReferenceFields:
         pc = group.parent_cells
         cell_x, cell_s = beam_mesh.cell_x[pc], beam_mesh.cell_s[pc]
         h = np.linalg.norm(cell_x[:, 1] - cell_x[:, 0], axis=1)
-        V = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree))
+        V = beam_mesh.space(group.mesh, lagrange_element(degree))
         dofs = V.dofmap.list
         x = V.tabulate_dof_coordinates()
         # Arc length at each node: linear along the chord of (any) cell holding it.
@@ -353,12 +369,8 @@ class ReferenceFields:
         s[dofs.ravel()] = s_cell.ravel()
         beam[dofs.ravel()] = np.repeat(beam_mesh.cell_beam[pc], dofs.shape[1])
 
-        r0 = dolfinx.fem.Function(
-            dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (3,)))
-        )
-        q0 = dolfinx.fem.Function(
-            dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (4,)))
-        )
+        r0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (3,))))
+        q0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (4,))))
         r0.name, q0.name = f"r0_{group.index}", f"q0_{group.index}"
         r0_values = r0.x.array.reshape(-1, 3)
         q0_values = q0.x.array.reshape(-1, 4)
@@ -400,8 +412,8 @@ def chord_fields(beam_mesh: BeamMesh) -> tuple[dolfinx.fem.Function, dolfinx.fem
     msh = beam_mesh.mesh
     chord = beam_mesh.cell_x[:, 1] - beam_mesh.cell_x[:, 0]
     h = np.linalg.norm(chord, axis=1)
-    tau = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3,))), name="tau")
-    jac = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0)), name="jac")
+    tau = dolfinx.fem.Function(beam_mesh.space(msh, ("DG", 0, (3,))), name="tau")
+    jac = dolfinx.fem.Function(beam_mesh.space(msh, ("DG", 0)), name="jac")
     cellwise(tau, chord / h[:, None])
     cellwise(jac, (beam_mesh.cell_s[:, 1] - beam_mesh.cell_s[:, 0]) / h)
     return tau, jac

@@ -635,8 +635,8 @@ class PlanarProblem(ChainProblem):
         """Cellwise section data and loads in the plane; vertex-valued point loads."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
         nu = self.plane.section_normals
-        DG0 = dolfinx.fem.functionspace(msh, ("DG", 0, (3,)))
-        DG0_2 = dolfinx.fem.functionspace(msh, ("DG", 0, (2,)))
+        DG0 = bm.space(msh, ("DG", 0, (3,)))
+        DG0_2 = bm.space(msh, ("DG", 0, (2,)))
         #: (GA_t, EA, EI_n): shear, axial and bending stiffness in the plane
         self.C = dolfinx.fem.Function(DG0, name="C_plane")
         self.nu = dolfinx.fem.Function(DG0_2, name="section_normal")
@@ -644,8 +644,8 @@ class PlanarProblem(ChainProblem):
         self._assign_sections()
         cellwise(self.nu, nu[bm.cell_beam])
 
-        P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (2,)))
-        P1 = dolfinx.fem.functionspace(msh, ("Lagrange", 1))
+        P1v = bm.space(msh, ("Lagrange", 1, (2,)))
+        P1 = bm.space(msh, ("Lagrange", 1))
         self.point_force = dolfinx.fem.Function(P1v, name="point_force")
         self.point_moment = dolfinx.fem.Function(P1, name="point_moment")
         self.pivot_stiffness = dolfinx.fem.Function(P1, name="pivot_stiffness")
@@ -734,7 +734,7 @@ class PlanarProblem(ChainProblem):
         """
         n, E = self.plane.normal, self.plane.in_plane
         rho = dolfinx.fem.Function(
-            dolfinx.fem.functionspace(ref.r0.function_space.mesh, lagrange_element(degree, (2,)))
+            self.beam_mesh.space(ref.r0.function_space.mesh, lagrange_element(degree, (2,)))
         )
         beams, node_beam = np.unique(ref.node_beam, return_inverse=True)
         # (reshaped: a rank may hold no node of this group)
@@ -762,13 +762,13 @@ class PlanarProblem(ChainProblem):
         """Space, unknowns and kinematics of one group: MODEL.md eqs. (2)-(6) in the plane."""
         degree = self.scene.solver.degree
         rot = self._rot
-        W = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (rot.size,)))
+        W = self.beam_mesh.space(group.mesh, lagrange_element(degree, (rot.size,)))
         w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
         for c, value in rot.identity.items():  # the reference configuration
             w.x.array.reshape(-1, rot.size)[:, c] = value
         unknown = w
         if rot.nodes != rot.size:  # Newton on the nodal angles, in their own space
-            W3 = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (rot.nodes,)))
+            W3 = self.beam_mesh.space(group.mesh, lagrange_element(degree, (rot.nodes,)))
             unknown = dolfinx.fem.Function(W3, name=f"nodal_unknowns_{group.index}")
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
         rho0 = self._reference_half_angles(ref, degree)

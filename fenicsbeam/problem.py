@@ -508,15 +508,13 @@ class ChainProblem:
             density += predicted * ufl.derivative(de, g.w, trial)
         return integrate(density * self.jac, g.dx)
 
-    @staticmethod
     def _slot_functions(
-        point_mesh: dolfinx.mesh.Mesh, slot: int, shapes: dict[str, tuple[int, ...]]
+        self, point_mesh: dolfinx.mesh.Mesh, slot: int, shapes: dict[str, tuple[int, ...]]
     ) -> dict[str, dolfinx.fem.Function]:
         """One DG0 function per entry of ``shapes`` (value shape) on a slot's point mesh."""
+        space = self.beam_mesh.space
         return {
-            key: dolfinx.fem.Function(
-                dolfinx.fem.functionspace(point_mesh, ("DG", 0, shape)), name=f"{key}_{slot}"
-            )
+            key: dolfinx.fem.Function(space(point_mesh, ("DG", 0, shape)), name=f"{key}_{slot}")
             for key, shape in shapes.items()
         }
 
@@ -954,22 +952,22 @@ class BeamProblem(ChainProblem):
         """Cellwise section data and loads, and vertex-valued point loads (all Functions)."""
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
         beams = self.scene.beams
-        DG0v = dolfinx.fem.functionspace(msh, ("DG", 0, (3,)))
+        DG0v = bm.space(msh, ("DG", 0, (3,)))
         self.C_N = dolfinx.fem.Function(DG0v, name="C_N")
         self.C_M = dolfinx.fem.Function(DG0v, name="C_M")
         self.f = dolfinx.fem.Function(DG0v, name="force_per_length")
-        self.B = dolfinx.fem.Function(dolfinx.fem.functionspace(msh, ("DG", 0, (3, 3))), name="B")
+        self.B = dolfinx.fem.Function(bm.space(msh, ("DG", 0, (3, 3))), name="B")
         self._assign_sections()
         bases = np.array([orthonormal_basis(pivot_axes.get(i)) for i in range(len(beams))])
         self._has_pivot_axes = bool(pivot_axes)
         cellwise(self.B, bases[bm.cell_beam])
 
-        P1v = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
+        P1v = bm.space(msh, ("Lagrange", 1, (3,)))
         self.point_force = dolfinx.fem.Function(P1v, name="point_force")
         self.dead_moment = dolfinx.fem.Function(P1v, name="dead_moment")
         self.follower_moment = dolfinx.fem.Function(P1v, name="follower_moment")
         self.pivot_stiffness = dolfinx.fem.Function(
-            dolfinx.fem.functionspace(msh, ("Lagrange", 1)), name="pivot_stiffness"
+            bm.space(msh, ("Lagrange", 1)), name="pivot_stiffness"
         )
         self._joint_end_map = self._joint_ends()
         self._terms = self.load_terms(self.scene)
@@ -1029,7 +1027,7 @@ class BeamProblem(ChainProblem):
         # One blocked element of 8 components per node, (u, q, mu) = (0:3, 3:7, 7): the
         # matrices get block size 8 (blocked insertion is several times faster than a
         # mixed element's scalar one).
-        W = dolfinx.fem.functionspace(group.mesh, lagrange_element(degree, (8,)))
+        W = self.beam_mesh.space(group.mesh, lagrange_element(degree, (8,)))
         w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
         w.x.array.reshape(-1, 8)[:, 3] = 1.0  # identity rotation
         ref = ReferenceFields.create(self.beam_mesh, group, degree)

@@ -224,19 +224,21 @@ def structure_key(form: Any) -> str | None:
     if not fast():
         return None
     place: dict[Any, int] = {}  # (by UFL's equality, as its hashes are cached)
-    nodes: list[Any] = []  # a terminal, or (type code, operands' places)
-    roots: list[int] = []
+    lines: list[str] = []  # a node's line at its place; a terminal's filled in below
+    terminals: list[Any] = []
 
     def visit(e: Any) -> int:
         k = place.get(e)
         if k is not None:
             return k
         if e._ufl_is_terminal_:
-            nodes.append(e)
+            terminals.append(e)
+            lines.append("")
         elif isinstance(e, BaseFormOperator):
             raise _Unhandled
         else:
-            nodes.append((e._ufl_typecode_, [visit(op) for op in e.ufl_operands]))
+            ops = ",".join([str(visit(op)) for op in e.ufl_operands])
+            lines.append(f"n{e._ufl_typecode_}:{ops}")
         k = place[e] = len(place)
         return k
 
@@ -244,24 +246,19 @@ def structure_key(form: Any) -> str | None:
         roots = [visit(itg.integrand()) for itg in form.integrals()]
     except (RecursionError, _Unhandled):
         return None
-    unique = [e for e in nodes if not isinstance(e, tuple)]
-    renumbering = _store_analysis(form, unique)
+    renumbering = _store_analysis(form, terminals)
     if renumbering is None:
         return None
     sha = hashlib.sha512
     indices: dict[Any, int] = {}
-    lines: list[str] = []
-    for e in nodes:
-        if isinstance(e, tuple):
-            lines.append(f"n{e[0]}:{','.join(map(str, e[1]))}")
-            continue
+    for e in terminals:  # (in the order met: the free indices numbered so)
         if isinstance(e, MultiIndex):
             data = compute_multiindex_hashdata(e, indices)
         elif isinstance(e, _DATA):
             data = e._ufl_signature_data_(renumbering)
         else:  # (UFL raises on it)
             return None
-        lines.append("t" + sha(str([data]).encode("utf-8")).hexdigest())
+        lines[place[e]] = "t" + sha(str([data]).encode("utf-8")).hexdigest()
     lines.append(repr(roots))
     lines.append(repr(_integral_data(form, renumbering)))
     return hashlib.blake2b("\n".join(lines).encode("utf-8"), digest_size=32).hexdigest()
