@@ -91,9 +91,9 @@ def _dispatch_cache() -> Iterator[None]:
     """A cache of the ``singledispatchmethod`` look-ups for one code generation, then none.
 
     Without a cache (:func:`no_dispatch_cache`) those versions make and wrap a function at
-    every look-up of such a method: FFCx's code generation for Lee's frame looks one up
-    290 000 times, a second of its compile. A plain dict here, emptied when the code is
-    made, keeps the instances no longer than that.
+    every look-up of such a method, and FFCx's code generation looks one up for every node
+    it visits. A plain dict here, emptied when the code is made, keeps the instances no
+    longer than that.
     """
     methods = _dispatch_methods()
     for method in methods:

@@ -212,14 +212,16 @@ def structure_key(form: Any) -> str | None:
     and the places of its operands, and each terminal as UFL's digest of its data, the
     counted terminals numbered as UFL numbers them and the free indices as this walk first
     meets them (a consistent renaming, as UFL's own numbering is). With the rest of each
-    integral's data, that is what the signature hashes: about a third of the time of the
-    signature's walks and node-by-node SHA-512. Nodes are told apart by UFL's equality, as
-    its signature's cache of hashes tells them apart (``compute_expression_hashdata``), so
-    the key does not depend on how the expression shares its nodes (which UFL's caches of
-    small objects, and the garbage collector, decide). Two forms with the same key have the
-    same signature. The walk stores on the form what :func:`sign` would (constants,
-    arguments, coefficients, terminal numbering). ``None`` where :func:`sign` would do
-    nothing, or the expression is deeper than Python's recursion.
+    integral's data, that is what the signature hashes, in about half the time of the
+    signature's walks and node-by-node SHA-512 (``benchmarks/bench_setup.py``).
+
+    Nodes are told apart by UFL's equality, as its signature's cache of hashes tells them
+    apart (``compute_expression_hashdata``), so the key does not depend on how the
+    expression shares its nodes (which UFL's caches of small objects, and the garbage
+    collector, decide). Two forms with the same key have the same signature. The walk
+    stores on the form what :func:`sign` would (constants, arguments, coefficients,
+    terminal numbering). ``None`` where :func:`sign` would do nothing, or the expression is
+    deeper than Python's recursion.
     """
     if not fast():
         return None
