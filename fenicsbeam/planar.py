@@ -872,26 +872,21 @@ class PlanarProblem(ChainProblem):
         gauge: list[ufl.Form | None] = []
         self._gauge_parts = []
 
-        hold = self._holding
-        self.strain_energy = [
-            hold(integrate(g.strain_energy_density * jac, g.dx), g.w) for g in self.groups
-        ]
+        self.strain_energy = [integrate(g.strain_energy_density * jac, g.dx) for g in self.groups]
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
-            loads: list[ufl.Form] = []
             if has_f:
-                loads.append(integrate(-lf * ufl.dot(self.f, g.u_plane) * jac, dx))
+                energy.append(integrate(-lf * ufl.dot(self.f, g.u_plane) * jac, dx))
             if has_force:
-                loads.append(integrate(-lf * ufl.dot(self.point_force, g.u_plane), ds))
+                energy.append(integrate(-lf * ufl.dot(self.point_force, g.u_plane), ds))
             if has_moment:  # dead and follower moments about n alike: work M delta theta
-                loads.append(integrate(-lf * self.point_moment * g.theta, ds))
+                energy.append(integrate(-lf * self.point_moment * g.theta, ds))
             if has_pivot:
-                loads.append(integrate(0.5 * self.pivot_stiffness * g.theta**2, ds))
-            energy += [hold(t, g.w) for t in loads]
+                energy.append(integrate(0.5 * self.pivot_stiffness * g.theta**2, ds))
             parts = rot.gauge(g.w)
             self._gauge_parts.append(parts)
             if parts is not None:
-                gauge.append(hold(integrate(parts[0] * parts[1], self._dx_nodes(i)), g.w))
+                gauge.append(integrate(parts[0] * parts[1], self._dx_nodes(i)))
         if scene.joints:
             energy.append(self._joint_lagrangian())
         self.other_energy: ufl.Form | None = sum_forms(energy)
@@ -936,8 +931,7 @@ class PlanarProblem(ChainProblem):
                     F = ufl.as_vector([L[3 * side], L[3 * side + 1]])
                     M = L[3 * side + 2]
                     density -= lf * (ufl.dot(F, grp.u_plane(rst)) + M * grp.theta(rst))
-            lam_f = self.multipliers[slot]
-            total.append(self._holding(integrate(density, self._dS(i)), gp.w, gc.w, lam_f))
+            total.append(integrate(density, self._dS(i)))
         joints = sum_forms(total)
         assert joints is not None
         return joints

@@ -345,7 +345,7 @@ class ChainProblem:
             ufl.TestFunction(m.function_space) for m in self.multipliers
         ]
         lagrangian = [itg for t in terms for itg in t.integrals()]
-        seen = dict(self._held)  # (the model's own terms: known, not walked)
+        seen: dict[int, tuple[ufl.Integral, frozenset[int]]] = {}
         forms: list[ufl.Form | None] = []
         for f, v, vw in zip(self.form_unknowns, tests, self.virtual_work, strict=True):
             F = _derivative(_with_unknown(lagrangian, f, seen), f, v)  # (only f's terms)
@@ -539,25 +539,11 @@ class ChainProblem:
         )  # fmt: skip
         self._ds = ufl.Measure("ds", domain=msh, subdomain_data=bm.facet_tags)
 
-    def _holding(self, form: ufl.Form, *unknowns: dolfinx.fem.Function) -> ufl.Form:
-        """``form``, noted as holding, of :attr:`form_unknowns`, exactly ``unknowns``.
-
-        :meth:`residual` keeps each unknown's terms of the Lagrangian; for the noted ones it
-        knows them without a walk of their expressions (``extract_coefficients``, a
-        twentieth of a single beam's set-up). ``tests/unit/test_assembly.py`` checks every
-        note of the demos' scenes against the walk.
-        """
-        held = frozenset(map(id, unknowns))
-        for itg in form.integrals():
-            self._held[id(itg)] = (itg, held)
-        return form
-
     def _define_unknowns_and_forms(self) -> None:
         """Groups, joint multipliers, forms and boundary conditions, in that order."""
         self.groups = [self._define_group(g) for g in self.beam_mesh.groups]
         self.multipliers = self._define_joint_data()
         self._extra_energy = []
-        self._held: dict[int, tuple[ufl.Integral, frozenset[int]]] = {}
         self._define_forms()
         self.bcs = self._define_supports()
         self.bcs += self._define_inactive_multipliers()
@@ -1153,23 +1139,20 @@ class BeamProblem(ChainProblem):
         has_force = "force" in terms
         has_dead, has_follower = "dead moment" in terms, "follower moment" in terms
         has_pivot_spring = any(s.kind == "pivot" for s in scene.supports)
-        hold = self._holding
-        self.strain_energy = [
-            hold(integrate(g.strain_energy_density * jac, g.dx), g.w) for g in self.groups
-        ]
+        self.strain_energy = [integrate(g.strain_energy_density * jac, g.dx) for g in self.groups]
         self._gauge_parts = []
         for i, g in enumerate(self.groups):
             dx, ds = g.dx, self._ds(g.group.index)
             condition = ufl.dot(g.q_local, g.q_local) - 1
             self._gauge_parts.append((g.mu, condition))
-            gauge.append(hold(integrate(g.mu * condition, self._dx_nodes(i)), g.w))
+            gauge.append(integrate(g.mu * condition, self._dx_nodes(i)))
             if has_f:
-                energy.append(hold(integrate(-lf * ufl.dot(self.f, g.u) * jac, dx), g.w))
+                energy.append(integrate(-lf * ufl.dot(self.f, g.u) * jac, dx))
             if has_force:
-                energy.append(hold(integrate(-lf * ufl.dot(self.point_force, g.u), ds), g.w))
+                energy.append(integrate(-lf * ufl.dot(self.point_force, g.u), ds))
             if has_pivot_spring:
                 phi = 2 * ufl.atan2(g.q_local[3], g.q_local[0])
-                energy.append(hold(integrate(0.5 * self.pivot_stiffness * phi**2, ds), g.w))
+                energy.append(integrate(0.5 * self.pivot_stiffness * phi**2, ds))
             if has_dead:
                 spin = kin.spatial_spin(g.q, g.dq)
                 work[i].append(integrate(lf * ufl.dot(self.dead_moment, spin), ds))
@@ -1201,8 +1184,7 @@ class BeamProblem(ChainProblem):
         for i, slot, a, b in self._joint_measure():
             gp, gc = self.groups[a], self.groups[b]
             data = {key: f("+") for key, f in self._slot_data[slot].items()}
-            lam_f = self.multipliers[slot]
-            lam = lam_f("+")
+            lam = self.multipliers[slot]("+")
             qp, qc = gp.q("+"), gc.q("-")
             S0 = data["slide"]
             S = data["carried"] * kin.rotation_matrix(qp) * S0 + (1 - data["carried"]) * S0
@@ -1237,7 +1219,7 @@ class BeamProblem(ChainProblem):
                         moments += ufl.dot(Mf, kin.material_spin(g.q(rst), g.dq(rst)))
                     if has_dead or has_follower:
                         work[a if side == 0 else b].append(integrate(lf * moments, self._dS(i)))
-            total.append(self._holding(integrate(density, self._dS(i)), gp.w, gc.w, lam_f))
+            total.append(integrate(density, self._dS(i)))
         joints = sum_forms(total)
         assert joints is not None
         return joints

@@ -266,29 +266,3 @@ def test_the_pattern_does_not_depend_on_the_partition(name):
         assert info["nz_used"] > 0
         stored.append(comm.allreduce(int(info["nz_used"])))
     assert stored[0] == stored[1]
-
-
-@pytest.mark.parametrize(
-    "name", sorted(p.stem for p in (Path(__file__).resolve().parents[2] / "meshes").glob("*.toml"))
-)
-@pytest.mark.parametrize("kind", ["3d", "planar"])
-def test_the_noted_unknowns_of_each_term_are_those_it_holds(name, kind):
-    """Every term of the Lagrangian the problem noted (``ChainProblem._holding``) holds
-    exactly the unknowns noted, as a walk of its expression finds them; and every term of
-    the model's own Lagrangian is noted (the residual walks none of them)."""
-    import ufl
-
-    import fenicsbeam
-    from fenicsbeam.planar import is_planar
-
-    scene = fenicsbeam.load_scene(Path(__file__).resolve().parents[2] / "meshes" / f"{name}.toml")
-    if kind == "planar" and not is_planar(scene):
-        pytest.skip("not a planar scene")
-    problem = BeamProblem(scene) if kind == "3d" else PlanarProblem(scene)
-    unknowns = {id(f) for f in problem.form_unknowns}
-    for itg, held in problem._held.values():
-        found = {id(c) for c in ufl.algorithms.extract_coefficients(itg.integrand())}
-        assert found & unknowns == held
-    terms = [*problem.strain_energy, problem.other_energy, problem.gauge]
-    model = [itg for t in terms if t is not None for itg in t.integrals()]
-    assert model and all(id(itg) in problem._held for itg in model)
