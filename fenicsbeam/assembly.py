@@ -129,7 +129,7 @@ class Callbacks:
         what ``set_bc`` does by a call per condition.
         """
         if self._owned is None:
-            values = np.zeros(b.getLocalSize(), dtype=b.getArray(readonly=True).dtype)
+            values = np.zeros(b.getLocalSize(), dtype=PETSc.ScalarType)
             dofs = []
             for bc in self.bcs:
                 indices, first_ghost = bc.dof_indices()

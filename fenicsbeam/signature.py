@@ -270,20 +270,14 @@ class _Unhandled(Exception):
     """A node :func:`structure_key` does not handle (base form operators)."""
 
 
-#: The key of :func:`_analyse`'s result in a form's ``_cache``.
-_ANALYSED = "fenicsbeam.signature"
-
-
 def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None:
-    """What :func:`sign` hashes the expressions with (once per form).
+    """What :func:`sign` hashes the expressions with.
 
     UFL's digest of each terminal's data (indices numbered as a pre-order walk first meets
     them) and each integral's data but its expression's hash; stores the form's analysis
     (:func:`_store_analysis`). ``None`` where UFL would raise or the form holds base form
     operators.
     """
-    if _ANALYSED in form._cache:
-        return form._cache[_ANALYSED]  # type: ignore[no-any-return]
     integrals = form.integrals()
     # 1. The unique terminals of each integrand in UFL's pre-order (compute_terminal_hashdata)
     terminals: list[Any] = []
@@ -319,9 +313,7 @@ def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None
             return None
     sha = hashlib.sha512
     terminal_digest = {t: sha(str([d]).encode("utf-8")).digest() for t, d in data.items()}
-    analysed = terminal_digest, _integral_data(form, renumbering)
-    form._cache[_ANALYSED] = analysed
-    return analysed
+    return terminal_digest, _integral_data(form, renumbering)
 
 
 def _store_analysis(form: Any, unique: list[Any]) -> dict[Any, int] | None:
