@@ -1,31 +1,35 @@
-"""Compiling a problem's forms: a few FFCx modules, their C compilers running in parallel.
+"""Compiling a problem's forms: a few FFCx modules, generated and compiled side by side.
 
 A chain's residual and Jacobian are a dozen forms, and a cold start is mostly their JIT: FFCx's
 code generation (Python) and the C compiler (``-O1`` on a few MB of straight-line kernels for
 the Jacobian's diagonal blocks). :func:`compile_parts` makes one module per *part* (a list of
 forms), with FFCx's own naming, cache layout and file protocol (so a module compiled here is a
-module FFCx finds, and the reverse), but it starts each C compiler as a background process and
-goes on generating the next part's code meanwhile, keeping up to ``os.cpu_count()`` compilers
-at work. :func:`forms` hands the compiled forms to :func:`dolfinx.fem.form`.
+module FFCx finds, and the reverse). Each part's code is generated in a forked process
+(:func:`generators` of them at once; Python is one core per process), and each part's C
+compiler is started, in the background, as soon as its code is written. :func:`forms`
+hands the compiled forms to :func:`dolfinx.fem.form`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import gc
 import hashlib
 import io
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import sysconfig
 import tempfile
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from mpi4py import MPI
 
@@ -45,7 +49,7 @@ import ufl.corealg.dag_traverser
 
 from .signature import sign, structure_key
 
-__all__ = ["compile_parts", "compiled_forms", "forms", "leaves", "no_dispatch_cache"]
+__all__ = ["compile_parts", "compiled_forms", "forms", "generators", "leaves", "no_dispatch_cache"]
 
 
 def no_dispatch_cache() -> None:
@@ -124,6 +128,8 @@ class _Build:
     process: subprocess.Popen[bytes] | None
     command: list[str]
     link: list[str]
+    errors: IO[bytes] | None = None  # the compiler's messages
+    pid: int | None = None  # the forked process generating its code, until it ends
 
 
 def _module_name(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> str:
@@ -136,24 +142,9 @@ def _module_name(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, A
     return "libffcx_forms_" + ffcx.naming.compute_signature(part, signature)
 
 
-def _start(
-    part: list[ufl.Form], name: str, names: list[str], cache_dir: Path, options: dict[str, Any],
-    jit: dict[str, Any],
-) -> _Build:  # fmt: skip
-    """Generate the C code of ``part`` (FFCx's declarations) and its compiler command."""
-    code, _ = ffcx.compiler.compile_ufl_objects(part, namespace=name, options=options)
-    decl = (
-        ffcx_jit.UFC_HEADER_DECL.format(np.dtype(options["scalar_type"]).name)
-        + ffcx_jit.UFC_INTEGRAL_DECL
-        + ffcx_jit.UFC_FORM_DECL
-        + "".join(f"extern ufcx_form {n};\n" for n in names)
-    )
-    builder = cffi.FFI()
-    builder.set_source(name, code[1])
-    builder.cdef(decl)
+def _build(name: str, names: list[str], cache_dir: Path, jit: dict[str, Any]) -> _Build:
+    """A module's compiler and linker commands (nothing started)."""
     c_file = cache_dir / f"{name}.c"
-    with contextlib.redirect_stdout(io.StringIO()):  # ("generating ...")
-        builder.emit_c_code(str(c_file))
     target = cache_dir / f"{name}{sysconfig.get_config_var('EXT_SUFFIX')}"
     compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
     libraries = [f"-l{lib}" for lib in [*ffcx_jit._libraries, *(jit["cffi_libraries"] or [])]]
@@ -169,18 +160,100 @@ def _start(
     return _Build(name, names, cache_dir, None, command, link)
 
 
-def _launch(build: _Build) -> _Build:
-    """Start the C compiler of a generated module in the background."""
-    build.process = subprocess.Popen(
-        build.command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+def _generate(part: list[ufl.Form], build: _Build, options: dict[str, Any]) -> None:
+    """Write the C file of ``part``: FFCx's code and CFFI's wrapper of its declarations."""
+    for form in part:  # (FFCx asks for the signatures; an index hit has none)
+        sign(form)
+    with _dispatch_cache():
+        code, _ = ffcx.compiler.compile_ufl_objects(part, namespace=build.name, options=options)
+    decl = (
+        ffcx_jit.UFC_HEADER_DECL.format(np.dtype(options["scalar_type"]).name)
+        + ffcx_jit.UFC_INTEGRAL_DECL
+        + ffcx_jit.UFC_FORM_DECL
+        + "".join(f"extern ufcx_form {n};\n" for n in build.form_names)
     )
+    builder = cffi.FFI()
+    builder.set_source(build.name, code[1])
+    builder.cdef(decl)
+    with contextlib.redirect_stdout(io.StringIO()):  # ("generating ...")
+        builder.emit_c_code(str(build.cache_dir / f"{build.name}.c"))
+
+
+def _fork_generate(part: list[ufl.Form], build: _Build, options: dict[str, Any]) -> int | None:
+    """Start a forked process writing the C file of ``part``: its pid (``None``: no fork).
+
+    The child generates code and nothing else: no MPI, no PETSc, no garbage collection
+    (a collected PETSc object would be destroyed, collectively), no exit handlers and no
+    flushing of the parent's buffers (``os._exit``). It exits with 0 once the file is
+    written. Python warns of forking a process with threads (BLAS's and MPI's, idle
+    here): the child runs none of their code.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+    except OSError:  # (no processes left: generate here)
+        return None
+    if pid == 0:  # pragma: no cover (the child; it reports by its exit status)
+        status = 1
+        try:
+            gc.disable()
+            _generate(part, build, options)
+            status = 0
+        except BaseException:  # (the parent generates again, and raises the error)
+            pass
+        finally:
+            os._exit(status)
+    return pid
+
+
+def generators() -> int:
+    """How many forked processes may generate code at once (0: all in this process).
+
+    ``$FENICSBEAM_JIT_PROCESSES`` (a whole number, 0 or 1 for none). Without it, the cores
+    (``os.cpu_count()``) where ``os.fork`` exists and this is MPI's only process, else none:
+    a fork next to an MPI transport that registers memory for RDMA (InfiniBand's verbs
+    without copy-on-fork) can corrupt the parent's transfers, so under ``mpiexec`` it is
+    asked for, not assumed. FFCx's code generation is Python, one part after the other;
+    forked, the parts' generations run side by side, with the C compilers.
+    """
+    value = os.environ.get("FENICSBEAM_JIT_PROCESSES")
+    if value is None:
+        cores = os.cpu_count() or 1
+        alone = MPI.COMM_WORLD.size == 1
+        return cores if cores > 1 and alone and hasattr(os, "fork") else 0
+    try:
+        count = int(value)
+    except ValueError:
+        count = -1
+    if count < 0:
+        raise ValueError(
+            f"FENICSBEAM_JIT_PROCESSES must be a whole number of processes (0 or 1: code "
+            f"generation in this process), not {value!r}"
+        )
+    if count > 1 and not hasattr(os, "fork"):
+        return 0
+    return count if count > 1 else 0
+
+
+def _launch(build: _Build) -> _Build:
+    """Start the C compiler of a generated module in the background.
+
+    Its messages go to a file, read when it ends (a pipe could fill while the compiler is
+    only polled, and stop it).
+    """
+    build.errors = tempfile.TemporaryFile()
+    build.process = subprocess.Popen(build.command, stdout=subprocess.DEVNULL, stderr=build.errors)
     return build
 
 
 def _finish(build: _Build) -> tuple[list[Any], Any]:
     """Wait for a compiler, mark the module ready (FFCx's protocol) and load it."""
-    assert build.process is not None
-    _, error = build.process.communicate()
+    assert build.process is not None and build.errors is not None
+    build.process.wait()
+    build.errors.seek(0)
+    error = build.errors.read()
+    build.errors.close()
     c_file = build.cache_dir / f"{build.name}.c"
     failed, command = build.process.returncode != 0, build.command
     if not failed:
@@ -286,13 +359,21 @@ def _cached(
     return found if all((d / f"{name}.c.cached").exists() for name, _, d in found) else None
 
 
-def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
-    """Each part's compiled forms and module (on one process)."""
+def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int = 0) -> list[Any]:
+    """Each part's compiled forms and module (on one process).
+
+    The parts not in the cache are generated, in up to ``forks`` forked processes at once
+    (with none: here, one after the other, up to ``os.cpu_count()`` compilers running
+    meanwhile), and compiled. A part whose forked generation failed is generated here,
+    which raises the error.
+    """
     options, jit = _options(jit)
-    done: dict[int, tuple[list[Any], Any]] = {}
-    running: list[tuple[int, _Build]] = []
-    waiting: _Build | None = None  # generated, not yet started
     workers = max(1, os.cpu_count() or 1)
+    done: dict[int, tuple[list[Any], Any]] = {}
+    claimed: list[_Build] = []  # modules this process must compile: their C files are ours
+    todo: list[tuple[int, list[ufl.Form], _Build]] = []
+    running: list[tuple[int, _Build]] = []
+    generating: list[tuple[int, list[ufl.Form], _Build]] = []
     try:
         for k, part in enumerate(parts):
             name, names, cache_dir = _module_names(part, options, jit)
@@ -300,32 +381,64 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any
             if objects is not None:
                 done[k] = (objects, module)
                 continue
-            for form in part:  # (FFCx asks for the signatures; an index hit has none)
-                sign(form)
-            try:  # (code generation goes on while earlier compilers run)
-                with _dispatch_cache():
-                    build = _start(part, name, names, cache_dir, options, jit)
-            except BaseException:  # (Ctrl-C too: a C file left behind is a lock)
-                c_file = cache_dir / f"{name}.c"
-                os.replace(c_file, c_file.with_suffix(".c.failed"))
-                raise
-            waiting = build
+            build = _build(name, names, cache_dir, jit)
+            claimed.append(build)
+            todo.append((k, part, build))
+        if forks and len(todo) > 1:
+            while todo or generating or running:
+                busy = False
+                while todo and len(generating) < forks:
+                    k, part, build = todo.pop(0)
+                    build.pid = _fork_generate(part, build, options)
+                    if build.pid is None:
+                        _generate(part, build, options)
+                        running.append((k, _launch(build)))
+                    else:
+                        generating.append((k, part, build))
+                    busy = True
+                for item in list(generating):
+                    k, part, build = item
+                    assert build.pid is not None
+                    pid, status = os.waitpid(build.pid, os.WNOHANG)
+                    if pid == 0:
+                        continue
+                    build.pid = None
+                    generating.remove(item)
+                    if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
+                        _generate(part, build, options)
+                    running.append((k, _launch(build)))
+                    busy = True
+                for j, build in list(running):
+                    if build.process is not None and build.process.poll() is not None:
+                        running.remove((j, build))
+                        done[j] = _finish(build)
+                        busy = True
+                if not busy:
+                    time.sleep(0.002)
+        for k, part, build in todo:  # (code generation goes on while earlier compilers run)
+            _generate(part, build, options)
             while len(running) >= workers:
                 j, oldest = running.pop(0)
                 done[j] = _finish(oldest)
             running.append((k, _launch(build)))
-            waiting = None
+        todo = []
         while running:
             j, build = running.pop(0)
             done[j] = _finish(build)
-    finally:  # an error on the way: stop the compilers left, free their modules
-        for build in [b for _, b in running] + ([waiting] if waiting is not None else []):
-            if build.process is not None:
+    finally:  # an error on the way (Ctrl-C too): stop what runs, free the modules not made
+        for build in claimed:
+            if build.pid is not None:
+                with contextlib.suppress(OSError):
+                    os.kill(build.pid, signal.SIGKILL)
+                    os.waitpid(build.pid, 0)
+            if build.process is not None and build.process.poll() is None:
                 build.process.kill()
                 build.process.wait()
+            if build.errors is not None:
+                build.errors.close()
             c_file = build.cache_dir / f"{build.name}.c"
-            if c_file.exists():
-                os.replace(c_file, c_file.with_suffix(".c.failed"))
+            if c_file.exists() and not c_file.with_suffix(".c.cached").exists():
+                os.replace(c_file, c_file.with_suffix(".c.failed"))  # (a C file left is a lock)
             c_file.with_suffix(".o").unlink(missing_ok=True)
     return [done[k] for k in range(len(parts))]
 
@@ -336,8 +449,10 @@ def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, An
     Collective on ``comm``. With every module in the cache, each rank loads them at once;
     else rank 0 compiles, the others then load from the cache (DOLFINx's way: its look-up
     alone, UFL's signatures, once took rank 0 as long as the rest of a chain's set-up,
-    while the others waited).
+    while the others waited). Forked code generation: :func:`generators`, read first (its
+    error, on every rank, before any collective call).
     """
+    forks = generators()
     if comm.size > 1:
         cached = _cached(parts, jit)
         if comm.allreduce(cached is not None, op=MPI.LAND):
@@ -349,10 +464,12 @@ def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, An
                 loaded = None
             if comm.allreduce(loaded is not None, op=MPI.LAND):
                 return loaded  # type: ignore[return-value]
-    return _on_rank_0_first(comm, parts, jit)
+    return _on_rank_0_first(comm, parts, jit, forks)
 
 
-def _on_rank_0_first(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> Any:
+def _on_rank_0_first(
+    comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int = 0
+) -> Any:
     """``_compile_parts`` on rank 0, then on the others (DOLFINx's ``mpi_jit_decorator``).
 
     The others wait in a barrier they poll, asleep in between: in a blocking collective
@@ -360,12 +477,12 @@ def _on_rank_0_first(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str,
     chain on 2 ranks took 11.0 s, now 7.6 s).
     """
     if comm.size == 1:
-        return _compile_parts(parts, jit)
+        return _compile_parts(parts, jit, forks)
     compiled: Any = None
     failure: BaseException | None = None
     if comm.rank == 0:
         try:
-            compiled = _compile_parts(parts, jit)
+            compiled = _compile_parts(parts, jit, forks)
         except Exception as e:  # (raised below, once the others know)
             failure = e
     request = comm.Ibarrier()

@@ -77,3 +77,101 @@ def test_a_failed_compile_says_why_and_the_next_run_compiles(tmp_path, monkeypat
     monkeypatch.setattr(fenicsbeam.jit.sysconfig, "get_config_var", real)
     _, report = solve(chain(1.3, 3, 2.0, 0.5, 1.0, 0.0))
     assert report.converged
+
+
+def _c_files(cache) -> dict[str, str]:
+    """The cache's C files, but for what depends on the process's history: FFCx names the
+    Jacobian's symbols by the mesh's UFL id (a counter), and lists a block's outputs in a
+    comment in the order of a set."""
+    import re
+
+    def code(text: str) -> str:
+        lines = [line for line in text.splitlines() if not line.startswith("// Outputs:")]
+        return re.sub(r"\bJ\d+_c", "J_c", "\n".join(lines))
+
+    return {p.name: code(p.read_text()) for p in cache.rglob("*.c")}
+
+
+def test_forked_code_generation_writes_the_same_modules(tmp_path, monkeypatch):
+    """The parts' code generated in forked processes (``$FENICSBEAM_JIT_PROCESSES``) is the
+    code generated here, module for module, and the answers are the same to the last bit."""
+    tips = []
+    for processes in ["0", "2"]:
+        cache = tmp_path / processes
+        monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(cache))
+        monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", processes)
+        problem, report = solve(chain(1.1, 3, 2.0, 0.5, 1.0))
+        assert report.converged
+        tips.append(problem.end_state("b", "end")[0])
+    serial, forked = _c_files(tmp_path / "0"), _c_files(tmp_path / "2")
+    assert len(serial) >= 3  # (the groups' diagonal blocks, the residuals, the rest)
+    assert forked == serial
+    assert np.array_equal(tips[0], tips[1])
+    assert not list(tmp_path.rglob("*.c.failed"))
+
+
+def test_a_forked_generation_that_dies_is_done_again_here(tmp_path, monkeypatch):
+    """A forked code generation that ends without its file (killed, out of memory) is
+    generated again in this process, and the scene is solved."""
+    import os
+
+    import fenicsbeam.jit
+
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", "2")
+    here = os.getpid()
+    real = fenicsbeam.jit._generate
+    calls = []
+
+    def dies_when_forked(*args, **kwargs):
+        if os.getpid() != here:
+            os._exit(3)  # (the child, without its file)
+        calls.append(args[1].name)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fenicsbeam.jit, "_generate", dies_when_forked)
+    _, report = solve(chain(1.2, 3, 2.0, 0.5, 1.0))
+    assert report.converged
+    modules = {p.name.removesuffix(".c.cached") for p in tmp_path.rglob("*.c.cached")}
+    assert len(modules) >= 3 and sorted(calls) == sorted(modules)
+    assert not list(tmp_path.rglob("*.c.failed"))
+
+
+def test_a_failed_code_generation_says_why_and_frees_its_modules(tmp_path, monkeypatch):
+    """Code generation that raises (forked, then here): the error is FFCx's, raised here;
+    no module is left claimed (no C file without its ready file), and the next run
+    compiles."""
+    import ffcx.compiler
+
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", "2")
+    real = ffcx.compiler.compile_ufl_objects
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no code today")
+
+    monkeypatch.setattr(ffcx.compiler, "compile_ufl_objects", broken)
+    with pytest.raises(RuntimeError, match="no code today"):
+        solve(chain(1.4, 3, 2.0, 0.5, 1.0))
+    claimed = [p for p in tmp_path.rglob("*.c") if not p.with_suffix(".c.cached").exists()]
+    assert not claimed
+    monkeypatch.setattr(ffcx.compiler, "compile_ufl_objects", real)
+    _, report = solve(chain(1.4, 3, 2.0, 0.5, 1.0))
+    assert report.converged
+
+
+@pytest.mark.parametrize("value", ["two", "-1", "1.5"])
+def test_a_bad_number_of_jit_processes_is_named(monkeypatch, value):
+    from fenicsbeam.jit import generators
+
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", value)
+    with pytest.raises(ValueError, match=rf"FENICSBEAM_JIT_PROCESSES .* not '{value}'"):
+        generators()
+
+
+@pytest.mark.parametrize(("value", "expected"), [("0", 0), ("1", 0), ("3", 3)])
+def test_the_number_of_jit_processes(monkeypatch, value, expected):
+    from fenicsbeam.jit import generators
+
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", value)
+    assert generators() == expected

@@ -1,5 +1,6 @@
 """The JIT on every rank: rank 0 compiles, the others load; a warm cache loads at once."""
 
+import os
 from pathlib import Path
 
 from mpi4py import MPI
@@ -35,12 +36,22 @@ def _shared(tmp_path: Path) -> Path:
 
 
 @pytest.mark.mpi
-def test_cold_then_warm_cache(tmp_path, monkeypatch):
+@pytest.mark.parametrize("processes", [None, "2"], ids=["in-process", "forked"])
+def test_cold_then_warm_cache(tmp_path, monkeypatch, processes):
     """An empty cache: rank 0 compiles while the others wait, and every rank solves. Then
     a scene of the same kinds: every rank loads the modules itself, nobody waits for rank
-    0 (``_on_rank_0_first`` is not called on 2 ranks), and every rank has the same answer."""
+    0 (``_on_rank_0_first`` is not called on 2 ranks), and every rank has the same answer.
+    Under ``mpiexec`` the code is generated in rank 0's process unless forked processes are
+    asked for (``$FENICSBEAM_JIT_PROCESSES``)."""
     cache = _shared(tmp_path)
     monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(cache))
+    if processes is None:
+        monkeypatch.delenv("FENICSBEAM_JIT_PROCESSES", raising=False)
+        cores = os.cpu_count() or 1
+        expected = cores if MPI.COMM_WORLD.size == 1 and cores > 1 else 0
+        assert fenicsbeam.jit.generators() == expected
+    else:
+        monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", processes)
     problem, report = solve(_scene(1.0))
     assert report.converged
     assert any(p.suffix == ".so" for p in cache.rglob("*"))
