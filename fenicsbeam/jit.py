@@ -421,7 +421,6 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
                 j, oldest = running.pop(0)
                 done[j] = _finish(oldest)
             running.append((k, _launch(build)))
-        todo = []
         while running:
             j, build = running.pop(0)
             done[j] = _finish(build)

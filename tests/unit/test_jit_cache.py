@@ -175,3 +175,40 @@ def test_the_number_of_jit_processes(monkeypatch, value, expected):
 
     monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", value)
     assert generators() == expected
+
+
+def test_an_interrupted_compile_stops_its_processes_and_frees_its_modules(tmp_path, monkeypatch):
+    """Ctrl-C while forked generations and compilers run: they are stopped (no process of
+    ours is left), no module stays claimed, and the next run compiles."""
+    import os
+
+    import fenicsbeam.jit
+
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", "2")
+    started = []
+    real_fork = fenicsbeam.jit._fork_generate
+
+    def fork(*args, **kwargs):
+        pid = real_fork(*args, **kwargs)
+        started.append(pid)
+        return pid
+
+    def interrupted(seconds: float) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fenicsbeam.jit, "_fork_generate", fork)
+    monkeypatch.setattr(fenicsbeam.jit.time, "sleep", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        solve(chain(1.6, 3, 2.0, 0.5, 1.0))
+    assert len(started) == 2 and all(pid is not None for pid in started)
+    for pid in started:  # (reaped: no such child any more)
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+    claimed = [p for p in tmp_path.rglob("*.c") if not p.with_suffix(".c.cached").exists()]
+    assert not claimed
+    assert list(tmp_path.rglob("*.c.failed"))
+    monkeypatch.undo()
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    _, report = solve(chain(1.6, 3, 2.0, 0.5, 1.0))
+    assert report.converged
