@@ -57,7 +57,13 @@ def cache_dir() -> Path:
 #: Jacobian: the 3D beam's kernel runs 2x faster; results change at round-off level only.
 #: With it, ``-O1`` kernels are as fast as ``-O2`` ones and compile in 35 % less time
 #: (``benchmarks/bench_newton.py``; a cold start of the report's chain: 8.2 s against 11.5 s).
-KERNEL_FLAGS = ["-O1", "-g0", "-funsafe-math-optimizations", "-fno-math-errno"]
+#: One region for the register allocator and no guessed branch probabilities take another
+#: 8-11 % off the C compiler's time on the large kernels of chains, at the same kernel
+#: speed (``benchmarks/bench_cold.py``, ``bench_scenes.py``, ``bench_newton.py``).
+KERNEL_FLAGS = [
+    "-O1", "-g0", "-funsafe-math-optimizations", "-fno-math-errno", "-fira-region=one",
+    "-fno-guess-branch-probability",
+]  # fmt: skip
 
 #: The largest turn of a node in one Newton step where the loads swing a spring far (rad):
 #: see :meth:`Solver._limit_turns`.

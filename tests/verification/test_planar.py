@@ -202,12 +202,14 @@ SCALES = {  # quantities compared relative to the same scale
 }
 
 
-def assert_same(a: dict, b: dict, rtol: float) -> None:
-    """Equal to ``rtol`` relative to the largest length, 1 (rotations), the largest load."""
+def assert_same(a: dict, b: dict, rtol: float, length: float = 0.0) -> None:
+    """Equal to ``rtol`` relative to the largest length (at least ``length``: a chain rolled
+    up into a circle ends where it starts), 1 (rotations), the largest load."""
     assert a.keys() == b.keys()
-    for kinds in SCALES.values():
+    floors = {"length": length, "one": 1.0, "load": 0.0}
+    for kind, kinds in SCALES.items():
         keys = [k for k in a if k.split(".")[-1] in kinds]
-        scale = max([1.0 if kinds == SCALES["one"] else 0.0] + [np.abs(b[k]).max() for k in keys])
+        scale = max([floors[kind]] + [np.abs(b[k]).max() for k in keys])
         for k in keys:
             assert np.abs(a[k] - b[k]).max() <= rtol * scale, (k, a[k], b[k])
 
@@ -352,9 +354,10 @@ PARALLEL = ("elastica", "end_stop", "report_chain", "tilted_chain", "lopsided_ch
 def test_planar_equals_3d(name, rotation):
     """Positions, frames, joint angles, slides, reactions and multipliers to 1e-10."""
     scene = SCENES[name]()
-    planar = state(*solve_with(PlanarProblem(scene, rotation=rotation)))
+    problem, report = solve_with(PlanarProblem(scene, rotation=rotation))
     three_d = state(*solve_with(BeamProblem(scene)))
-    assert_same(planar, three_d, rtol=1e-10)
+    longest = max(c.length for c in problem.beam_mesh.curves)
+    assert_same(state(problem, report), three_d, rtol=1e-10, length=longest)
 
 
 @pytest.mark.parametrize(
