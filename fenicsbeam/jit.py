@@ -130,6 +130,7 @@ class _Build:
     link: list[str]
     errors: IO[bytes] | None = None  # the compiler's messages
     pid: int | None = None  # the forked process generating its code, until it ends
+    forked: float = 0.0  # when it was forked (time.monotonic)
 
 
 def _module_name(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> str:
@@ -364,8 +365,8 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
 
     The parts not in the cache are generated, in up to ``forks`` forked processes at once
     (with none: here, one after the other, up to ``os.cpu_count()`` compilers running
-    meanwhile), and compiled. A part whose forked generation failed is generated here,
-    which raises the error.
+    meanwhile), and compiled. A part whose forked generation failed, or took longer than
+    the JIT's ``timeout`` (s), is generated here, which raises the error if there is one.
     """
     options, jit = _options(jit)
     workers = max(1, os.cpu_count() or 1)
@@ -390,6 +391,7 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
                 while todo and len(generating) < forks:
                     k, part, build = todo.pop(0)
                     build.pid = _fork_generate(part, build, options)
+                    build.forked = time.monotonic()
                     if build.pid is None:
                         _generate(part, build, options)
                         running.append((k, _launch(build)))
@@ -400,6 +402,9 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
                     k, part, build = item
                     assert build.pid is not None
                     pid, status = os.waitpid(build.pid, os.WNOHANG)
+                    if pid == 0 and time.monotonic() - build.forked > jit["timeout"]:
+                        os.kill(build.pid, signal.SIGKILL)  # (stuck: generated here instead)
+                        pid, status = os.waitpid(build.pid, 0)
                     if pid == 0:
                         continue
                     build.pid = None

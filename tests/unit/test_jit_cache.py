@@ -212,3 +212,42 @@ def test_an_interrupted_compile_stops_its_processes_and_frees_its_modules(tmp_pa
     monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
     _, report = solve(chain(1.6, 3, 2.0, 0.5, 1.0))
     assert report.converged
+
+
+def test_a_forked_generation_that_hangs_is_stopped_and_done_here(tmp_path, monkeypatch):
+    """A forked code generation still running after the JIT's timeout (a lock it inherited
+    held for ever, say) is killed and generated again in this process."""
+    import os
+    import signal
+    import time
+
+    import fenicsbeam.jit
+    import fenicsbeam.solver
+
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("FENICSBEAM_JIT_PROCESSES", "2")
+    options = fenicsbeam.solver.jit_options
+    monkeypatch.setattr(fenicsbeam.solver, "jit_options", lambda: {**options(), "timeout": 1})
+    here = os.getpid()
+    real, kill = fenicsbeam.jit._generate, os.kill
+    generated, killed = [], []
+
+    def hangs_when_forked(*args, **kwargs):
+        if os.getpid() != here:
+            time.sleep(60)  # (far past the timeout; then it dies without its file)
+            os._exit(3)
+        generated.append(args[1].name)
+        return real(*args, **kwargs)
+
+    def recorded(pid: int, sig: int) -> None:
+        killed.append((pid, sig))
+        kill(pid, sig)
+
+    monkeypatch.setattr(fenicsbeam.jit, "_generate", hangs_when_forked)
+    monkeypatch.setattr(os, "kill", recorded)
+    _, report = solve(chain(1.8, 3, 2.0, 0.5, 1.0))
+    assert report.converged
+    modules = {p.name.removesuffix(".c.cached") for p in tmp_path.rglob("*.c.cached")}
+    assert len(modules) >= 3 and sorted(generated) == sorted(modules)
+    assert len(killed) == len(modules) and all(sig == signal.SIGKILL for _, sig in killed)
+    assert not list(tmp_path.rglob("*.c.failed"))
