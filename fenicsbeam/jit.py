@@ -4,10 +4,10 @@ A chain's residual and Jacobian are a dozen forms, and a cold start is mostly th
 code generation (Python) and the C compiler (``-O1`` on a few MB of straight-line kernels for
 the Jacobian's diagonal blocks). :func:`compile_parts` makes one module per *part* (a list of
 forms), with FFCx's own naming, cache layout and file protocol (so a module compiled here is a
-module FFCx finds, and the reverse). Each part's code is generated in a forked process
-(:func:`generators` of them at once; Python is one core per process), and each part's C
-compiler is started, in the background, as soon as its code is written. :func:`forms`
-hands the compiled forms to :func:`dolfinx.fem.form`.
+module FFCx finds, and the reverse). Where several parts are to be compiled, each part's code
+is generated in a forked process (:func:`generators` of them at once: Python runs on one core
+per process), and each part's C compiler is started, in the background, as soon as its code
+is written. :func:`forms` hands the compiled forms to :func:`dolfinx.fem.form`.
 """
 
 from __future__ import annotations
