@@ -360,21 +360,20 @@ def _cached(
     return found if all((d / f"{name}.c.cached").exists() for name, _, d in found) else None
 
 
+_Job = tuple[int, list[ufl.Form], _Build]  # a part to compile: its place, forms, module
+
+
 def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int = 0) -> list[Any]:
     """Each part's compiled forms and module (on one process).
 
     The parts not in the cache are generated, in up to ``forks`` forked processes at once
-    (with none: here, one after the other, up to ``os.cpu_count()`` compilers running
-    meanwhile), and compiled. A part whose forked generation failed, or took longer than
-    the JIT's ``timeout`` (s), is generated here, which raises the error if there is one.
+    (:func:`_compile_forked`; with none, or one part, here: :func:`_compile_here`), and
+    compiled. On an error (Ctrl-C too) the processes started are stopped and the modules
+    not made are set aside (``.c.failed``: the next run compiles them).
     """
     options, jit = _options(jit)
-    workers = max(1, os.cpu_count() or 1)
     done: dict[int, tuple[list[Any], Any]] = {}
-    claimed: list[_Build] = []  # modules this process must compile: their C files are ours
-    todo: list[tuple[int, list[ufl.Form], _Build]] = []
-    running: list[tuple[int, _Build]] = []
-    generating: list[tuple[int, list[ufl.Form], _Build]] = []
+    jobs: list[_Job] = []  # (this process claimed their modules: their C files are ours)
     try:
         for k, part in enumerate(parts):
             name, names, cache_dir = _module_names(part, options, jit)
@@ -382,55 +381,13 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
             if objects is not None:
                 done[k] = (objects, module)
                 continue
-            build = _build(name, names, cache_dir, jit)
-            claimed.append(build)
-            todo.append((k, part, build))
-        if forks and len(todo) > 1:
-            while todo or generating or running:
-                busy = False
-                while todo and len(generating) < forks:
-                    k, part, build = todo.pop(0)
-                    build.pid = _fork_generate(part, build, options)
-                    build.forked = time.monotonic()
-                    if build.pid is None:
-                        _generate(part, build, options)
-                        running.append((k, _launch(build)))
-                    else:
-                        generating.append((k, part, build))
-                    busy = True
-                for item in list(generating):
-                    k, part, build = item
-                    assert build.pid is not None
-                    pid, status = os.waitpid(build.pid, os.WNOHANG)
-                    if pid == 0 and time.monotonic() - build.forked > jit["timeout"]:
-                        os.kill(build.pid, signal.SIGKILL)  # (stuck: generated here instead)
-                        pid, status = os.waitpid(build.pid, 0)
-                    if pid == 0:
-                        continue
-                    build.pid = None
-                    generating.remove(item)
-                    if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
-                        _generate(part, build, options)
-                    running.append((k, _launch(build)))
-                    busy = True
-                for j, build in list(running):
-                    if build.process is not None and build.process.poll() is not None:
-                        running.remove((j, build))
-                        done[j] = _finish(build)
-                        busy = True
-                if not busy:
-                    time.sleep(0.002)
-        for k, part, build in todo:  # (code generation goes on while earlier compilers run)
-            _generate(part, build, options)
-            while len(running) >= workers:
-                j, oldest = running.pop(0)
-                done[j] = _finish(oldest)
-            running.append((k, _launch(build)))
-        while running:
-            j, build = running.pop(0)
-            done[j] = _finish(build)
-    finally:  # an error on the way (Ctrl-C too): stop what runs, free the modules not made
-        for build in claimed:
+            jobs.append((k, part, _build(name, names, cache_dir, jit)))
+        if forks and len(jobs) > 1:
+            done.update(_compile_forked(jobs, forks, options, jit))
+        else:
+            done.update(_compile_here(jobs, options))
+    finally:
+        for _, _, build in jobs:
             if build.pid is not None:
                 with contextlib.suppress(OSError):
                     os.kill(build.pid, signal.SIGKILL)
@@ -445,6 +402,75 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
                 os.replace(c_file, c_file.with_suffix(".c.failed"))  # (a C file left is a lock)
             c_file.with_suffix(".o").unlink(missing_ok=True)
     return [done[k] for k in range(len(parts))]
+
+
+def _compile_here(jobs: list[_Job], options: dict[str, Any]) -> dict[int, tuple[list[Any], Any]]:
+    """The parts' forms and modules, their code generated here, one after the other.
+
+    The C compilers of the parts before run meanwhile, up to ``os.cpu_count()`` of them.
+    """
+    workers = max(1, os.cpu_count() or 1)
+    done: dict[int, tuple[list[Any], Any]] = {}
+    running: list[tuple[int, _Build]] = []
+    for k, part, build in jobs:
+        _generate(part, build, options)
+        while len(running) >= workers:
+            j, oldest = running.pop(0)
+            done[j] = _finish(oldest)
+        running.append((k, _launch(build)))
+    while running:
+        j, build = running.pop(0)
+        done[j] = _finish(build)
+    return done
+
+
+def _compile_forked(
+    jobs: list[_Job], forks: int, options: dict[str, Any], jit: dict[str, Any]
+) -> dict[int, tuple[list[Any], Any]]:
+    """The parts' forms and modules, their code generated in forked processes.
+
+    Up to ``forks`` processes at once, each part's C compiler started as its code is
+    written. Polled every 2 ms. A part whose process failed, died, or still runs after the JIT's
+    ``timeout`` (killed) is generated here, which raises the error if there is one.
+    """
+    done: dict[int, tuple[list[Any], Any]] = {}
+    todo = list(jobs)
+    generating: list[_Job] = []
+    running: list[tuple[int, _Build]] = []
+    while todo or generating or running:
+        busy = False
+        while todo and len(generating) < forks:
+            k, part, build = todo.pop(0)
+            build.pid, build.forked = _fork_generate(part, build, options), time.monotonic()
+            if build.pid is None:  # (no fork: here)
+                _generate(part, build, options)
+                running.append((k, _launch(build)))
+            else:
+                generating.append((k, part, build))
+            busy = True
+        for job in list(generating):
+            k, part, build = job
+            assert build.pid is not None
+            pid, status = os.waitpid(build.pid, os.WNOHANG)
+            if pid == 0 and time.monotonic() - build.forked > jit["timeout"]:
+                os.kill(build.pid, signal.SIGKILL)  # (stuck: generated here instead)
+                pid, status = os.waitpid(build.pid, 0)
+            if pid == 0:
+                continue
+            build.pid = None
+            generating.remove(job)
+            if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
+                _generate(part, build, options)
+            running.append((k, _launch(build)))
+            busy = True
+        for j, build in list(running):
+            if build.process is not None and build.process.poll() is not None:
+                running.remove((j, build))
+                done[j] = _finish(build)
+                busy = True
+        if not busy:
+            time.sleep(0.002)
+    return done
 
 
 def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
