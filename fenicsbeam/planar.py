@@ -57,6 +57,7 @@ reports positions, frames, forces and moments as 3D vectors in global coordinate
 from __future__ import annotations
 
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -88,6 +89,7 @@ from fenicsbeam.geometry import (
 from fenicsbeam.joints import KINDS, orthonormal_basis
 from fenicsbeam.problem import (
     ChainProblem,
+    Derived,
     JointState,
     Strains,
     StressPredictor,
@@ -522,6 +524,9 @@ class PlanarGroup:
 
     The 3D quantities (``u``, ``r``, ``q``, ``Lambda``, ``Gamma``, ``K``, ``n``, ``m``) have the
     meaning and shapes of :class:`~fenicsbeam.problem.BeamGroup`'s, in global coordinates.
+    The planar forms do not use them: they are made (UFL expressions) when first read
+    (:class:`~fenicsbeam.problem.Derived`), by the fields written or a user's energy, not by
+    every set-up.
 
     Attributes:
         group: its mesh and maps.
@@ -554,19 +559,21 @@ class PlanarGroup:
     rho0: dolfinx.fem.Function
     u_plane: ufl.core.expr.Expr
     theta: ufl.core.expr.Expr
-    u: ufl.core.expr.Expr
-    r: ufl.core.expr.Expr
-    q: ufl.core.expr.Expr
-    Lambda: ufl.core.expr.Expr
-    Gamma: ufl.core.expr.Expr
-    K: ufl.core.expr.Expr
-    n: ufl.core.expr.Expr
-    m: ufl.core.expr.Expr
     strain_energy_density: ufl.core.expr.Expr
     dx: ufl.Measure
     test: ufl.Argument
     strains: Strains
     unknown: dolfinx.fem.Function
+    derived: Callable[[], dict[str, ufl.core.expr.Expr]]  # the 3D quantities (:class:`Derived`)
+
+    u = Derived()
+    r = Derived()
+    q = Derived()
+    Lambda = Derived()
+    Gamma = Derived()
+    K = Derived()
+    n = Derived()
+    m = Derived()
 
 
 class PlanarProblem(ChainProblem):
@@ -774,8 +781,6 @@ class PlanarProblem(ChainProblem):
         rho0 = self._reference_half_angles(ref, degree)
 
         u2 = ufl.as_vector([w[0], w[1]])
-        cos, sin = rot.cos_sin(w)
-        R = ufl.as_matrix([[cos, -sin], [sin, cos]])
         c0, s0 = rho0[0], rho0[1]
         t0 = ufl.as_vector([c0**2 - s0**2, 2 * c0 * s0]) / (c0**2 + s0**2)
         n0 = ufl.as_vector([-t0[1], t0[0]])
@@ -802,28 +807,36 @@ class PlanarProblem(ChainProblem):
         (_, gamma_t), (_, gamma_3), (_, kappa) = own
         w_density = 0.5 * (C[0] * gamma_t**2 + C[1] * gamma_3**2 + C[2] * kappa**2)
 
-        # the 3D quantities (outputs and user energies), in global coordinates
-        n3, nu = self._normal, self.nu
-        u3 = self._E * u2
-        nn = ufl.outer(n3, n3)
-        skew = ufl.as_matrix([[0, -n3[2], n3[1]], [n3[2], 0, -n3[0]], [-n3[1], n3[0], 0]])
-        R3 = nn + cos * (ufl.Identity(3) - nn) + sin * skew
         if rot.name != "angle":
-            q3 = ufl.as_vector([w[2], *(w[3] * n3)])
             theta = rot.angle(w)
         else:
-            q3 = ufl.as_vector([ufl.cos(w[2] / 2), *(ufl.sin(w[2] / 2) * n3)])
             theta = w[2]
-        Lambda = R3 * kin.rotation_matrix(ref.q0)
-        force = self._E * (R * (C[1] * gamma_3 * t0 + C[0] * gamma_t * n0))
+        n3, nu = self._normal, self.nu
+
+        def derived() -> dict[str, ufl.core.expr.Expr]:
+            """The 3D quantities (outputs and user energies), in global coordinates."""
+            cos, sin = rot.cos_sin(w)
+            R = ufl.as_matrix([[cos, -sin], [sin, cos]])
+            u3 = self._E * u2
+            nn = ufl.outer(n3, n3)
+            skew = ufl.as_matrix([[0, -n3[2], n3[1]], [n3[2], 0, -n3[0]], [-n3[1], n3[0], 0]])
+            R3 = nn + cos * (ufl.Identity(3) - nn) + sin * skew
+            if rot.name != "angle":
+                q3 = ufl.as_vector([w[2], *(w[3] * n3)])
+            else:
+                q3 = ufl.as_vector([ufl.cos(w[2] / 2), *(ufl.sin(w[2] / 2) * n3)])
+            force = self._E * (R * (C[1] * gamma_3 * t0 + C[0] * gamma_t * n0))
+            return {
+                "u": u3, "r": ref.r0 + u3, "q": q3, "Lambda": R3 * kin.rotation_matrix(ref.q0),
+                "Gamma": ufl.as_vector([nu[1] * gamma_t, -nu[0] * gamma_t, gamma_3]),
+                "K": ufl.as_vector([nu[0] * kappa, nu[1] * kappa, 0 * kappa]),
+                "n": force, "m": C[2] * kappa * n3,
+            }  # fmt: skip
+
         return PlanarGroup(
-            group=group, W=W, w=w, reference=ref, rho0=rho0, u_plane=u2, theta=theta, u=u3,
-            r=ref.r0 + u3, q=q3, Lambda=Lambda,
-            Gamma=ufl.as_vector([nu[1] * gamma_t, -nu[0] * gamma_t, gamma_3]),
-            K=ufl.as_vector([nu[0] * kappa, nu[1] * kappa, 0 * kappa]),
-            n=force, m=C[2] * kappa * n3, strain_energy_density=w_density,
-            dx=self._dx(group.index), test=ufl.TestFunction(W), strains=strains,
-            unknown=unknown,
+            group=group, W=W, w=w, reference=ref, rho0=rho0, u_plane=u2, theta=theta,
+            strain_energy_density=w_density, dx=self._dx(group.index), test=ufl.TestFunction(W),
+            strains=strains, unknown=unknown, derived=derived,
         )  # fmt: skip
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:

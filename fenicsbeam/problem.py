@@ -158,6 +158,25 @@ def _pivot_axes(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
     return axes
 
 
+class Derived:
+    """A group's attribute that no form of the model needs, made when first read.
+
+    The fields written read them, or a user's energy; ``group.derived()`` makes them all
+    (UFL expressions), once per group, so a set-up that reads none builds none.
+    """
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, group: Any, owner: type | None = None) -> Any:
+        if group is None:
+            return self
+        made = group.__dict__.get("_derived")
+        if made is None:
+            made = group.__dict__["_derived"] = group.derived()
+        return made[self.name]
+
+
 @dataclass
 class BeamGroup:
     """The unknowns and UFL kinematics of one group of beams.
@@ -168,9 +187,9 @@ class BeamGroup:
         w: the unknown function.
         reference: reference position and frame fields.
         u, q, r, mu: displacement, spatial rotation quaternion, position, gauge multiplier.
-        Lambda: current frame [d1, d2, d3], shape (3, 3).
+        Lambda: current frame [d1, d2, d3], shape (3, 3) (:class:`Derived`).
         Gamma, K: material strains, shape (3,).
-        n, m: spatial internal force and moment, shape (3,).
+        n, m: spatial internal force and moment, shape (3,) (:class:`Derived`).
         strain_energy_density: w of eq. (5), per unit reference length.
         dx: beam measure of this group (reduced Gauss; multiply by ``jac`` for ds).
         strains: the pairs (stiffness, strain) of the six components of Gamma and K, as
@@ -186,16 +205,18 @@ class BeamGroup:
     q: ufl.core.expr.Expr
     r: ufl.core.expr.Expr
     mu: ufl.core.expr.Expr
-    Lambda: ufl.core.expr.Expr
     Gamma: ufl.core.expr.Expr
     K: ufl.core.expr.Expr
-    n: ufl.core.expr.Expr
-    m: ufl.core.expr.Expr
     strain_energy_density: ufl.core.expr.Expr
     dx: ufl.Measure
     test: ufl.Argument
     dq: ufl.core.expr.Expr
     strains: Strains
+    derived: Callable[[], dict[str, ufl.core.expr.Expr]]  # Lambda, n, m (:class:`Derived`)
+
+    Lambda = Derived()
+    n = Derived()
+    m = Derived()
 
 
 @dataclass(frozen=True)
@@ -1035,9 +1056,13 @@ class BeamProblem(ChainProblem):
         u, q_local, mu = _split(w)
         Lambda0 = kin.rotation_matrix(ref.q0)
         q, r, R, Gamma, K = self._kinematics(ref, Lambda0, w)
-        Lambda = R * Lambda0
         N = ufl.as_vector([self.C_N[i] * Gamma[i] for i in range(3)])
         M = ufl.as_vector([self.C_M[i] * K[i] for i in range(3)])
+
+        def derived() -> dict[str, ufl.core.expr.Expr]:
+            Lambda = R * Lambda0
+            return {"Lambda": Lambda, "n": Lambda * N, "m": Lambda * M}
+
         v = ufl.TestFunction(W)
         _, dq_local, _ = _split(v)
         dq = self._global(dq_local)
@@ -1054,9 +1079,8 @@ class BeamProblem(ChainProblem):
 
         return BeamGroup(
             group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
-            Lambda=Lambda, Gamma=Gamma, K=K, n=Lambda * N, m=Lambda * M,
-            strain_energy_density=0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
-            dx=self._dx(group.index), test=v, dq=dq, strains=strains,
+            Gamma=Gamma, K=K, strain_energy_density=0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
+            dx=self._dx(group.index), test=v, dq=dq, strains=strains, derived=derived,
         )  # fmt: skip
 
     def _global(self, q_local: ufl.core.expr.Expr) -> ufl.core.expr.Expr:

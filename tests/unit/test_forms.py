@@ -63,3 +63,38 @@ def test_blocks_hold_the_integrals_of_their_unknowns(tangent: str) -> None:
             assert _nonzero(J[i][j]) == expected, (i, j)
             if i != j:
                 assert {t for t, _ in _nonzero(J[i][j])} == {"interior_facet"}, (i, j)
+
+
+@pytest.mark.parametrize("formulation", ["3d", "planar"])
+def test_what_no_form_needs_is_made_when_read(formulation: str) -> None:
+    """A set-up builds none of the groups' derived quantities (the current frame, the
+    internal forces and, in the plane, the 3D quantities); read, they are the model's: in
+    the reference state the frame is the reference frame and the forces vanish."""
+    from mpi4py import MPI
+
+    import dolfinx.fem
+
+    from fenicsbeam import kinematics as kin
+    from fenicsbeam.solver import Solver, discretise
+
+    scene = SCENES["report_chain"]()
+    scene = dataclasses.replace(
+        scene, solver=dataclasses.replace(scene.solver, formulation=formulation)
+    )
+    problem = discretise(scene, MPI.COMM_WORLD)
+    Solver(problem)
+    assert problem.groups and all("_derived" not in vars(g) for g in problem.groups)
+
+    def integral(density) -> float:  # (on the group's cells of the parent mesh)
+        form = dolfinx.fem.form(density * problem.jac * g.dx, entity_maps=problem.entity_maps)
+        return MPI.COMM_WORLD.allreduce(dolfinx.fem.assemble_scalar(form))
+
+    for g in problem.groups:
+        gap = g.Lambda - kin.rotation_matrix(g.reference.q0)
+        size = integral(ufl.as_ufl(1.0))
+        assert size > 0.1
+        assert integral(ufl.inner(gap, gap)) < 1e-24 * size
+        assert integral(ufl.inner(g.n, g.n) + ufl.inner(g.m, g.m)) < 1e-20 * size
+        assert "_derived" in vars(g)
+        if formulation == "planar":
+            assert g.u.ufl_shape == (3,) and g.q.ufl_shape == (4,)
