@@ -27,7 +27,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from common import ROOT, load_average, machine, markdown_table  # noqa: E402
+from common import ROOT, machine, print_report  # noqa: E402
 
 DEMOS = [
     "foundation", "bend45", "helix", "long_chain", "report_chain", "prismatic_cylindrical",
@@ -76,12 +76,11 @@ def main() -> None:
         rows.append([demo, *(f"{best[p][0]:.1f} ({best[p][1]:.1f})" for p in args.processes)])
     command = " ".join([".venv/bin/python", "benchmarks/bench_cold.py", *sys.argv[1:]])
     headers = ["demo", *(f"JIT processes: {p}, wall s (CPU s)" for p in args.processes)]
-    print(
-        f"## Cold starts ({machine()})\n\n`{command}`: each demo from an empty JIT cache, "
-        f"least of {args.repeat} run(s) per setting; total {time.perf_counter() - t0:.0f} s; "
-        f"{load_average()}.\n"
+    note = (
+        f"each demo from an empty JIT cache, least of {args.repeat} run(s) per setting; total "
+        f"{time.perf_counter() - t0:.0f} s"
     )
-    print(markdown_table(headers, rows))
+    print_report(f"Cold starts ({machine()})", command, note, headers, rows)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 from bench_chain import MPIEXEC  # noqa: E402
-from common import ROOT, load_average, machine, markdown_table, run_json  # noqa: E402
+from common import ROOT, machine, print_report, run_json  # noqa: E402
 
 
 def run(path: str, lu: bool, repeat: int) -> dict[str, Any]:
@@ -110,12 +110,12 @@ def main(argv: list[str] | None = None) -> None:
         "scene", "factorisation", "warm set-up ms", "solve ms", "Newton its", "ms/it",
         "solve with LU ms", "Newton its with LU",
     ]  # fmt: skip
-    print(
-        f"## The demos' scenes ({machine()}, {args.ranks} rank(s))\n\n`{command}`: best of "
-        f"{args.repeat} set-ups and solves per row and mode, each in its own process; total "
-        f"{time.perf_counter() - t0:.0f} s; {load_average()}.\n"
+    note = (
+        f"best of {args.repeat} set-ups and solves per row and mode, each in its own process; "
+        f"total {time.perf_counter() - t0:.0f} s"
     )
-    print(markdown_table(headers, rows))
+    heading = f"The demos' scenes ({machine()}, {args.ranks} rank(s))"
+    print_report(heading, command, note, headers, rows)
 
 
 if __name__ == "__main__":

@@ -153,6 +153,15 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str
     return "\n".join(lines)
 
 
+def print_report(
+    heading: str, command: str, note: str, headers: Sequence[str], rows: Sequence[Sequence[Any]]
+) -> None:
+    """A benchmark's report on stdout: its heading, the command run with a note on how (the
+    load average appended), and its table."""
+    print(f"## {heading}\n\n`{command}`: {note}; {load_average()}.\n")
+    print(markdown_table(headers, rows))
+
+
 def fit_exponent(x: Sequence[float], y: Sequence[float]) -> float:
     """Least-squares slope of log y against log x (the growth exponent); nan if < 2 points."""
     pairs = [(a, b) for a, b in zip(x, y, strict=True) if a > 0 and b > 0]
