@@ -57,7 +57,7 @@ from fenicsbeam.joints import KINDS, SPRINGS, JointTerms, orthonormal_basis
 from fenicsbeam.scene import Load, Scene, SceneError, check_case, check_scene
 from fenicsbeam.signature import integrate, make_form
 
-__all__ = ["BeamGroup", "BeamProblem", "JointState", "StressPredictor"]
+__all__ = ["BeamGroup", "BeamProblem", "Derived", "JointState", "StressPredictor"]
 
 
 #: (stiffness, strain) pairs of an unknown: the strain energy density is 1/2 sum C e^2.
