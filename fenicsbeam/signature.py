@@ -1,15 +1,16 @@
 """UFL's forms and their signatures (the JIT cache's keys), the same objects, in fewer passes.
 
-A warm set-up spends a third of its time or more on :meth:`ufl.Form.signature`: a chain's
-dozen forms cost 30-50 ms of its 70-90 ms. UFL walks each form's expression five times for
-it: to list the arguments and coefficients, to number the counted terminals, to number the
-free indices, and to hash every node, on top of the walk that listed the constants when the
-form was made. :func:`sign` walks it twice (the terminals in UFL's order, then the hashes)
-and stores on the form what UFL would have computed: its arguments, coefficients and
-geometric quantities, its terminal numbering and its signature, the same values to the last
-character (``tests/unit/test_signature.py`` compares them on every form of the demos'
-scenes). FFCx names a module by the signatures, so a module compiled by FFCx is the one
-found here and the reverse.
+A set-up spent a third of its time or more on :meth:`ufl.Form.signature`: a chain's dozen
+forms cost 30-50 ms of its 70-90 ms. (On a warm cache the index of :func:`structure_key` now
+spares the signatures; a module not yet compiled still needs them.) UFL walks each form's
+expression five times for it: to list the arguments and coefficients, to number the counted
+terminals, to number the free indices, and to hash every node, on top of the walk that
+listed the constants when the form was made. :func:`sign` walks it twice (the terminals in
+UFL's order, then the hashes) and stores on the form what UFL would have computed: its
+arguments, coefficients and geometric quantities, its terminal numbering and its signature,
+the same values to the last character (``tests/unit/test_signature.py`` compares them on
+every form of the demos' scenes). FFCx names a module by the signatures, so a module
+compiled by FFCx is the one found here and the reverse.
 
 Exactness needs UFL's order of traversal: free indices are numbered in the order a
 pre-order walk of each integrand first meets them, with the nodes deduplicated by
