@@ -7,7 +7,9 @@ forms), with FFCx's own naming, cache layout and file protocol (so a module comp
 module FFCx finds, and the reverse). Where several parts are to be compiled, each part's code
 is generated in a forked process (:func:`generators` of them at once: Python runs on one core
 per process), and each part's C compiler is started, in the background, as soon as its code
-is written. :func:`forms` hands the compiled forms to :func:`dolfinx.fem.form`.
+is written. Forms equal up to the names of their data (a chain's two groups' blocks,
+:mod:`fenicsbeam.canonical`) are compiled once. :func:`forms` makes the DOLFINx forms, each
+with its data in the order of the module that computes it.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 from mpi4py import MPI
 
@@ -47,9 +49,19 @@ import numpy as np
 import ufl
 import ufl.corealg.dag_traverser
 
+from .canonical import Binding, Numbering, bind, integration_domains, labels
 from .signature import sign, structure_key
 
-__all__ = ["compile_parts", "compiled_forms", "forms", "generators", "leaves", "no_dispatch_cache"]
+__all__ = [
+    "Compiled",
+    "compile_parts",
+    "compiled_forms",
+    "create_form",
+    "forms",
+    "generators",
+    "leaves",
+    "no_dispatch_cache",
+]
 
 
 def no_dispatch_cache() -> None:
@@ -275,39 +287,59 @@ def _finish(build: _Build) -> tuple[list[Any], Any]:
 
 def _module_names(
     part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]
-) -> tuple[str, list[str], Path]:
-    """A part's module name, its forms' names and its folder of the cache.
+) -> tuple[str, list[str], list[Numbering | None], Path]:
+    """A part's module name, its forms' names and numberings, and its folder of the cache.
 
-    Looked up first in the cache's index of structure keys (:func:`_index_entry`), which
-    spares the forms' signatures; found by the signatures, and entered in the index, else.
+    Looked up first in the cache's index of keys (:func:`_index_entry`), which spares the
+    forms' signatures; found by the signatures, and entered in the index, else. A form's
+    numbering (:class:`.canonical.Numbering`, ``None`` for a form without labels) is how the
+    module's own form numbered its data: the module may have been made from another form
+    equal to this one up to the names of its data.
     """
     entry = _index_entry(part, options, jit)
     found = _read_index(entry, len(part)) if entry is not None else None
     if found is not None:
-        name, names = found
+        name, names, numberings = found
     else:
         name = _module_name(part, options, jit)
         names = [ffcx.naming.form_name(f, i, name) for i, f in enumerate(part)]
+        numberings = [_numbering(f) for f in part]
         if entry is not None:
-            _write_index(entry, name, names)
+            _write_index(entry, name, names, numberings)
     # 256 folders by module: one folder of thousands costs milliseconds per look-up
     cache_dir = Path(jit["cache_dir"]) / hashlib.sha256(name.encode()).hexdigest()[:2]
-    return name, names, cache_dir
+    return name, names, numberings, cache_dir
+
+
+def _numbering(form: ufl.Form) -> Numbering | None:
+    """How ``form`` numbers its data in canonical numbers (``None``: it has no labels)."""
+    found = labels(form)
+    return found.numbering(form) if found is not None else None
+
+
+def _key(form: ufl.Form) -> str | None:
+    """A form's key in the index: its labels' (names aside), else its structure key."""
+    found = labels(form)
+    if found is not None:
+        return "labels " + found.key
+    key = structure_key(form)
+    return None if key is None else "structure " + key
 
 
 def _index_entry(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, Any]) -> Path | None:
     """The file of the cache's index that names a part's module, ``None`` without a key.
 
-    Its name is a digest of the forms' structure keys (:func:`.signature.structure_key`:
-    everything their signatures are made of) and of what else FFCx names the module by (its
-    options, the compiler's, FFCx's version and code generation), and UFL's version.
+    Its name is a digest of the forms' keys (:func:`_key`: their labels, which hold all their
+    signatures are made of but the names of their data, or their structure keys) and of what
+    else FFCx names the module by (its options, the compiler's, FFCx's version and code
+    generation), and UFL's version.
     """
-    keys = [structure_key(form) for form in part]
+    keys = [_key(form) for form in part]
     if any(k is None for k in keys):
         return None
     text = ";".join(
         [
-            *map(str, keys), ffcx_jit._compute_option_signature(options),
+            "index 2", *map(str, keys), ffcx_jit._compute_option_signature(options),
             ffcx_jit._compilation_signature(jit["cffi_extra_compile_args"], jit["cffi_debug"]),
             str(ffcx.__version__), ffcx.codegeneration.get_signature(), str(ufl.__version__),
         ]
@@ -316,25 +348,40 @@ def _index_entry(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, A
     return Path(jit["cache_dir"]) / "index" / digest[:2] / digest
 
 
-def _read_index(entry: Path, forms: int) -> tuple[str, list[str]] | None:
-    """(module, form names) from an index file, ``None`` where missing or not well formed."""
+def _read_index(entry: Path, forms: int) -> tuple[str, list[str], list[Numbering | None]] | None:
+    """(module, form names, numberings) from an index file, ``None`` where not well formed."""
     try:
         lines = entry.read_text().splitlines()
     except (OSError, UnicodeError):
         return None
     if len(lines) != forms + 1 or not lines[0].startswith("libffcx_forms_"):
         return None
-    if not all(n.startswith("form_") and n.isidentifier() for n in lines[1:]):
-        return None
-    return lines[0], lines[1:]
+    names: list[str] = []
+    numberings: list[Numbering | None] = []
+    for line in lines[1:]:
+        name, _, rest = line.partition(" ")
+        if not (name.startswith("form_") and name.isidentifier()):
+            return None
+        numbering = Numbering.parse(rest) if rest else None
+        if rest and numbering is None:
+            return None
+        names.append(name)
+        numberings.append(numbering)
+    return lines[0], names, numberings
 
 
-def _write_index(entry: Path, name: str, names: list[str]) -> None:
+def _write_index(
+    entry: Path, name: str, names: list[str], numberings: list[Numbering | None]
+) -> None:
     """Enter a part's module in the index (atomically; a cache not writable is left alone)."""
+    lines = [
+        n if numbering is None else f"{n} {numbering.text()}"
+        for n, numbering in zip(names, numberings, strict=True)
+    ]
     try:
         entry.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile("w", dir=entry.parent, delete=False) as scratch:
-            scratch.write("\n".join([name, *names]) + "\n")
+            scratch.write("\n".join([name, *lines]) + "\n")
         os.replace(scratch.name, entry)
     except OSError:
         pass
@@ -349,22 +396,23 @@ def _options(jit: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def _cached(
     parts: list[list[ufl.Form]], jit: dict[str, Any]
-) -> list[tuple[str, list[str], Path]] | None:
-    """Each part's module, form names and folder if all are compiled already, else ``None``.
+) -> list[tuple[str, list[str], list[Numbering | None], Path]] | None:
+    """Each part's module, form names, numberings and folder, if all are compiled already.
 
-    Looks only (``get_cached_module`` would claim a missing module for this process to
-    compile): a module is there when FFCx's ready file (``.c.cached``) is.
+    ``None`` if one is not. Looks only (``get_cached_module`` would claim a missing module
+    for this process to compile): a module is there when FFCx's ready file (``.c.cached``)
+    is.
     """
     options, jit = _options(jit)
     found = [_module_names(part, options, jit) for part in parts]
-    return found if all((d / f"{name}.c.cached").exists() for name, _, d in found) else None
+    return found if all((d / f"{name}.c.cached").exists() for name, _, _, d in found) else None
 
 
 _Job = tuple[int, list[ufl.Form], _Build]  # a part to compile: its place, forms, module
 
 
 def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int = 0) -> list[Any]:
-    """Each part's compiled forms and module (on one process).
+    """Each part's compiled forms, module and numberings (on one process).
 
     The parts not in the cache are generated, in up to ``forks`` forked processes at once
     (:func:`_compile_forked`; with none, or one part, here: :func:`_compile_here`), and
@@ -374,9 +422,11 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
     options, jit = _options(jit)
     done: dict[int, tuple[list[Any], Any]] = {}
     jobs: list[_Job] = []  # (this process claimed their modules: their C files are ours)
+    numberings: list[list[Numbering | None]] = []
     try:
         for k, part in enumerate(parts):
-            name, names, cache_dir = _module_names(part, options, jit)
+            name, names, numbering, cache_dir = _module_names(part, options, jit)
+            numberings.append(numbering)
             objects, module = ffcx_jit.get_cached_module(name, names, cache_dir, jit["timeout"])
             if objects is not None:
                 done[k] = (objects, module)
@@ -401,7 +451,7 @@ def _compile_parts(parts: list[list[ufl.Form]], jit: dict[str, Any], forks: int 
             if c_file.exists() and not c_file.with_suffix(".c.cached").exists():
                 os.replace(c_file, c_file.with_suffix(".c.failed"))  # (a C file left is a lock)
             c_file.with_suffix(".o").unlink(missing_ok=True)
-    return [done[k] for k in range(len(parts))]
+    return [(*done[k], numberings[k]) for k in range(len(parts))]
 
 
 def _compile_here(jobs: list[_Job], options: dict[str, Any]) -> dict[int, tuple[list[Any], Any]]:
@@ -474,8 +524,9 @@ def _compile_forked(
 
 
 def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
-    """Each part (a list of UFL forms) as one module: per part, (ufcx forms, module).
+    """Each part (a list of UFL forms) as one module: per part, (ufcx forms, module, numberings).
 
+    (The numberings: :func:`_module_names`.)
     Collective on ``comm``. With every module in the cache, each rank loads them at once;
     else rank 0 compiles, the others then load from the cache (DOLFINx's way: its look-up
     alone, UFL's signatures, once took rank 0 as long as the rest of a chain's set-up,
@@ -489,7 +540,10 @@ def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, An
             loaded: list[Any] | None = None
             try:  # (a module that fails to load here fails on rank 0 below, for all to see)
                 assert cached is not None
-                loaded = [ffcx_jit._load_objects(d, name, names) for name, names, d in cached]
+                loaded = [
+                    (*ffcx_jit._load_objects(d, name, names), numbering)
+                    for name, names, numbering, d in cached
+                ]
             except Exception:
                 loaded = None
             if comm.allreduce(loaded is not None, op=MPI.LAND):
@@ -525,40 +579,101 @@ def _on_rank_0_first(
     return compiled if comm.rank == 0 else _compile_parts(parts, jit)
 
 
+class Compiled(NamedTuple):
+    """A form's compiled code: the UFCx form and module computing it, and its binding.
+
+    The binding is the form's data in the order the module takes it (:func:`.canonical.bind`).
+    """
+
+    ufcx_form: Any
+    module: Any
+    binding: Binding
+
+
 def compiled_forms(
     parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm
-) -> dict[int, tuple[Any, Any, Any]]:
-    """``id`` of each form of ``parts`` -> (UFCx form, module, code) (collective)."""
-    compiled: dict[int, tuple[Any, Any, Any]] = {}
-    for part, (objects, module) in zip(parts, compile_parts(comm, parts, jit), strict=True):
-        for f, obj in zip(part, objects, strict=True):
-            compiled[id(f)] = (obj, module, (None, None))
+) -> dict[int, Compiled]:
+    """``id`` of each form of ``parts`` -> its :class:`Compiled` code (collective).
+
+    Forms equal up to the names of their data (the same :func:`.canonical.labels` key) are
+    compiled once, as the first of them, in its part; a part left with none is not compiled.
+    """
+    first: dict[str, ufl.Form] = {}
+    twins: list[tuple[ufl.Form, ufl.Form]] = []  # (form, the form compiled for it)
+    unique = []
+    for part in parts:
+        kept = []
+        for form in part:
+            found = labels(form)
+            if found is None:
+                kept.append(form)
+            elif found.key in first:
+                twins.append((form, first[found.key]))
+            else:
+                first[found.key] = form
+                kept.append(form)
+        if kept:
+            unique.append(kept)
+    compiled: dict[int, Compiled] = {}
+    numbering: dict[int, Numbering | None] = {}
+    for part, (objects, module, numberings) in zip(
+        unique, compile_parts(comm, unique, jit), strict=True
+    ):
+        for f, obj, n in zip(part, objects, numberings, strict=True):
+            compiled[id(f)] = Compiled(obj, module, bind(f, n))
+            numbering[id(f)] = n
+    for form, source in twins:
+        ufcx_form, module, _ = compiled[id(source)]
+        compiled[id(form)] = Compiled(ufcx_form, module, bind(form, numbering[id(source)]))
     return compiled
+
+
+def create_form(form: ufl.Form, code: Compiled, entity_maps: list[Any]) -> dolfinx.fem.Form:
+    """The DOLFINx form of ``form`` from its compiled code.
+
+    What :func:`dolfinx.fem.form` does with a module of the form's own, here with the form's
+    data in the module's order (:class:`Compiled`).
+    """
+    (domain,) = list(form.subdomain_data().keys())
+    ufcx_form, module, binding = code
+    coefficients = [
+        binding.coefficients[ufcx_form.original_coefficient_positions[i]]._cpp_object
+        for i in range(ufcx_form.num_coefficients)
+    ]
+    cpp = dolfinx.fem.forms.form_cpp_class(dolfinx.default_scalar_type)(
+        [module.ffi.cast("uintptr_t", module.ffi.addressof(ufcx_form))],
+        [a.ufl_function_space()._cpp_object for a in form.arguments()],
+        coefficients,
+        [c._cpp_object for c in binding.constants],
+        integration_domains(form, ufcx_form, binding),
+        [m._cpp_object for m in entity_maps],
+        domain.ufl_cargo(),
+    )
+    return dolfinx.fem.Form(cpp, ufcx_form, None, module)
 
 
 def forms(
     nested: Any, parts: list[list[ufl.Form]], jit: dict[str, Any], maps: list[Any],
-    comm: MPI.Comm, compiled: dict[int, tuple[Any, Any, Any]] | None = None,
+    comm: MPI.Comm, compiled: dict[int, Compiled] | None = None,
 ) -> Any:  # fmt: skip
-    """``dolfinx.fem.form`` of the nested lists of forms ``nested``, compiled in ``parts``.
+    """The DOLFINx forms of the nested lists of forms ``nested``, compiled in ``parts``.
 
     Every form of ``nested`` must be in exactly one part, or in ``compiled`` (forms compiled
-    already, as :func:`compiled_forms` returns them).
+    already, as :func:`compiled_forms` returns them). Any other leaf (``None`` stays) is
+    :func:`dolfinx.fem.form`'s.
     """
     compiled = dict(compiled or {})
     if parts:
         compiled.update(compiled_forms(parts, jit, comm))
-    original = dolfinx.jit.ffcx_jit
 
-    def hand_over(comm: MPI.Comm, form: Any, *args: Any, **kwargs: Any) -> Any:
-        hit = compiled.get(id(form))
-        return hit if hit is not None else original(comm, form, *args, **kwargs)
+    def create(f: Any) -> Any:
+        if isinstance(f, list | tuple):
+            return [create(g) for g in f]
+        if isinstance(f, ufl.Form) and id(f) in compiled:
+            return create_form(f, compiled[id(f)], maps)
+        return dolfinx.fem.form(f, entity_maps=maps) if f is not None else None
 
-    dolfinx.jit.ffcx_jit = hand_over  # dolfinx.fem.form compiles through it: give it ours
-    try:
-        return dolfinx.fem.form(nested, entity_maps=maps)
-    finally:
-        dolfinx.jit.ffcx_jit = original
+    return create(nested)
 
 
 no_dispatch_cache()

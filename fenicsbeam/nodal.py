@@ -36,8 +36,10 @@ import dolfinx
 import dolfinx.fem
 import numpy as np
 import ufl
-from dolfinx.fem import IntegralType
-from dolfinx.fem.forms import _ufl_to_dolfinx_domain, form_cpp_class, get_integration_domains
+from dolfinx.fem.forms import form_cpp_class
+
+from .canonical import Binding, integration_domains
+from .jit import Compiled
 
 __all__ = ["chain_rule_forms", "is_mapped"]
 
@@ -276,6 +278,7 @@ class _Plan:
     coefficients: list[Any]
     n: int  # the compiled form's own coefficients
     offsets: list[int]
+    binding: Binding  # the form's data in the module's order
 
     def integrals(self) -> list[tuple[int, int]]:
         """(index, UFCx integral type) of each integral, in UFCx order."""
@@ -313,10 +316,10 @@ def is_mapped(form: ufl.Form, x: list[dolfinx.fem.Function], y: list[dolfinx.fem
 
 
 def _plan(
-    form: ufl.Form, compiled: dict[int, tuple[Any, Any]],
+    form: ufl.Form, compiled: dict[int, Compiled],
     x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function],
 ) -> _Plan:  # fmt: skip
-    ufcx_form, module = compiled[id(form)]
+    ufcx_form, module, binding = compiled[id(form)]
     specs = []
     for a in form.arguments():
         V4 = a.ufl_function_space()
@@ -328,14 +331,14 @@ def _plan(
             V3 = pair[0].function_space
             specs.append(_Arg(nodes, bs4, _layout(V3)[1], pair[1], V3))
     n = ufcx_form.num_coefficients
-    own = form.coefficients()
+    own = binding.coefficients
     coefficients = [own[ufcx_form.original_coefficient_positions[i]] for i in range(n)]
     for s in specs:
         if s.group is not None and all(s.group is not f for f in coefficients[n:]):
             coefficients.append(s.group)
     sizes = [_layout(f.function_space)[0] * _layout(f.function_space)[1] for f in coefficients]
     offsets = [sum(sizes[:k]) for k in range(len(sizes) + 1)]
-    return _Plan(form, ufcx_form, module, specs, coefficients, n, offsets)
+    return _Plan(form, ufcx_form, module, specs, coefficients, n, offsets, binding)
 
 
 def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
@@ -379,24 +382,13 @@ def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfin
     """The DOLFINx form on x (what :func:`dolfinx.fem.form` does, from the y form's data)."""
     form = plan.form
     (domain,) = list(form.subdomain_data().keys())
-    data = form.subdomain_data()[domain]
-    ids: dict[str, list[int]] = {key: [] for key in data}
-    offsets = [ufcx_form.form_integral_offsets[i] for i in range(len(IntegralType) + 1)]
-    for i in range(len(offsets) - 1):
-        for j in range(offsets[i], offsets[i + 1]):
-            ids[IntegralType(i).name].append(ufcx_form.form_integral_ids[j])
-    subdomains = {
-        _ufl_to_dolfinx_domain[key]: get_integration_domains(
-            _ufl_to_dolfinx_domain[key], value[0], ids[key]
-        )
-        for key, value in data.items()
-    }
+    subdomains = integration_domains(form, ufcx_form, plan.binding)
     ffi = plan.module.ffi
     cpp = form_cpp_class(dolfinx.default_scalar_type)(
         [ffi.cast("uintptr_t", ffi.addressof(ufcx_form))],
         [s.space._cpp_object for s in plan.specs],
         [c._cpp_object for c in plan.coefficients],
-        [c._cpp_object for c in form.constants()],
+        [c._cpp_object for c in plan.binding.constants],
         subdomains,
         [m._cpp_object for m in entity_maps],
         domain.ufl_cargo(),
@@ -406,7 +398,7 @@ def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfin
 
 def chain_rule_forms(
     forms: list[ufl.Form],
-    compiled: dict[int, tuple[Any, Any]],
+    compiled: dict[int, Compiled],
     x: list[dolfinx.fem.Function],
     y: list[dolfinx.fem.Function],
     entity_maps: list[Any],
@@ -417,7 +409,7 @@ def chain_rule_forms(
 
     Args:
         forms: compiled forms in y with an argument of a mapped group (:func:`is_mapped`).
-        compiled: ``id`` of each form -> (UFCx form, its module).
+        compiled: ``id`` of each form -> its compiled code (UFCx form, module, binding).
         x: Newton's unknown functions, per block.
         y: the forms' functions, per block (``x``'s own where there is no map).
         entity_maps: those of the forms' meshes.

@@ -311,7 +311,7 @@ class Solver:
         """
         x, y = self.problem.unknowns, self.problem.form_unknowns
         mapped = [f for f in jit_forms.leaves([F, J]) if nodal.is_mapped(f, x, y)]
-        kernels = {id(f): compiled[id(f)][:2] for f in mapped}
+        kernels = {id(f): compiled[id(f)] for f in mapped}
         wrapped = nodal.chain_rule_forms(
             mapped, kernels, x, y, self.problem.entity_maps, self.problem.beam_mesh.comm,
             cache_dir(),

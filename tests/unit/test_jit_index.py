@@ -12,6 +12,7 @@ import ufl
 import fenicsbeam
 import fenicsbeam.jit
 import fenicsbeam.signature
+from fenicsbeam.canonical import labels
 from fenicsbeam.signature import structure_key
 from fenicsbeam.solver import Solver, discretise, jit_options
 
@@ -54,7 +55,8 @@ def test_the_index_names_the_signatures_modules(monkeypatch) -> None:
             entry = fenicsbeam.jit._index_entry(part, options, jit)
             assert entry is not None and entry.exists()  # (entered by the set-up)
             found = fenicsbeam.jit._read_index(entry, len(part))
-            assert found == _by_signature(part), path.stem
+            assert found is not None and found[:2] == _by_signature(part), path.stem
+            assert found[2] == [fenicsbeam.jit._numbering(f) for f in part]
             assert modules.setdefault(entry.name, found[0]) == found[0]
             for form in part:  # (what the key's walk stores on a form: UFL's analysis)
                 ours = fenicsbeam.signature.make_form(list(form.integrals()))
@@ -100,10 +102,13 @@ def test_a_bad_index_entry_is_found_again(monkeypatch) -> None:
     entry = fenicsbeam.jit._index_entry(part, options, jit)
     assert entry is not None
     good = entry.read_text()
-    for bad in ("", "libffcx_forms_x\n", "rm -rf /\nform_a\n", good.replace("form_", "f-")):
+    assert ";s=cell:0:0" in good  # (the forms' numberings)
+    bads = ["", "libffcx_forms_x\n", "rm -rf /\nform_a\n", good.replace("form_", "f-")]
+    bads += [good.replace("c=", "c=x"), good.replace(";s=", ";"), good.replace("cell:", "x:")]
+    for bad in bads:
         entry.write_text(bad)
         assert fenicsbeam.jit._read_index(entry, len(part)) is None
-        name, names, _ = fenicsbeam.jit._module_names(part, options, jit)
+        name, names, *_ = fenicsbeam.jit._module_names(part, options, jit)
         assert (name, names) == _by_signature(part)
         assert entry.read_text() == good
 
@@ -114,17 +119,20 @@ def test_no_key_for_an_expression_deeper_than_recursion(monkeypatch) -> None:
     part = _parts(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)[0]
     fresh = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
     assert all(structure_key(f) is not None for f in fresh)  # (UFL hashes cached from here)
+    copies = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
     limit = sys.getrecursionlimit()
     try:
         sys.setrecursionlimit(60)
         keys = [structure_key(f) for f in fresh]
+        found = [labels(f) for f in copies]
     finally:
         sys.setrecursionlimit(limit)
-    assert keys == [None] * len(fresh)
+    assert keys == found == [None] * len(fresh)
     options, jit = fenicsbeam.jit._options(jit_options())
     monkeypatch.setattr(fenicsbeam.jit, "structure_key", lambda form: None)
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
     assert fenicsbeam.jit._index_entry(fresh, options, jit) is None
-    name, names, _ = fenicsbeam.jit._module_names(fresh, options, jit)
+    name, names, *_ = fenicsbeam.jit._module_names(fresh, options, jit)
     assert (name, names) == _by_signature(part)
 
 
@@ -155,3 +163,10 @@ def test_a_key_does_not_depend_on_how_nodes_are_shared() -> None:
     other = ufl.Form((ufl.sin(u[0]) * ufl.cos(u[0]) * v[1] * ufl.dx).integrals())
     assert one.signature() == two.signature() != other.signature()
     assert structure_key(one) == structure_key(two) != structure_key(other)
+    assert labels(one) is None  # (the whole domain: a subdomain id that is not a number)
+    forms = [
+        ufl.Form([itg.reconstruct(subdomain_id=3) for itg in f.integrals()])
+        for f in (one, two, other)
+    ]
+    keys = [found.key for found in map(labels, forms) if found is not None]
+    assert len(keys) == 3 and keys[0] == keys[1] != keys[2]

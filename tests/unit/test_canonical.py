@@ -1,0 +1,165 @@
+"""Forms equal up to the names of their data (fenicsbeam.canonical): one module, same numbers."""
+
+import sys
+from pathlib import Path
+
+from mpi4py import MPI
+
+import dolfinx.fem
+import dolfinx.jit
+import numpy as np
+import pytest
+import ufl
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "verification"))
+from test_assembly import PROBLEMS, _matrix, _perturbed  # noqa: E402
+from test_planar import SCENES  # noqa: E402
+
+import fenicsbeam  # noqa: E402
+import fenicsbeam.jit  # noqa: E402
+from fenicsbeam.canonical import Numbering, labels  # noqa: E402
+from fenicsbeam.solver import Solver, discretise, jit_options  # noqa: E402
+
+MESHES = Path(__file__).resolve().parents[2] / "meshes"
+
+
+def _forms(problem) -> dict[str, ufl.Form]:
+    """A problem's residual blocks and Newton blocks, by name (F0, ..., J01, ...)."""
+    F = problem.residual()
+    J = problem.jacobian(F)
+    named = {f"F{i}": f for i, f in enumerate(F)}
+    named |= {f"J{i}{j}": b for i, row in enumerate(J) for j, b in enumerate(row) if b is not None}
+    return named
+
+
+@pytest.mark.parametrize("name", ["lee_frame", "three_link_arm"])
+def test_a_chain_s_two_groups_are_twins(name: str, monkeypatch) -> None:
+    """Group 1's forms are group 0's up to the names of their data (3D with the exact tangent,
+    and planar): one module computes both, and the set-up compiles one form of each pair."""
+    scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
+    forms = _forms(discretise(scene, MPI.COMM_WORLD))
+    keys = {n: labels(f).key for n, f in forms.items()}  # type: ignore[union-attr]
+    for a, b in (("F0", "F1"), ("J00", "J11"), ("J01", "J10"), ("J02", "J12"), ("J20", "J21")):
+        assert keys[a] == keys[b], (a, b)
+    assert len(set(keys.values())) == 7
+    handed: list[ufl.Form] = []  # (the forms handed to the JIT, and those it compiles)
+    compiled: list[ufl.Form] = []
+    forms_of, names = fenicsbeam.jit.compiled_forms, fenicsbeam.jit._module_names
+    monkeypatch.setattr(
+        fenicsbeam.jit,
+        "compiled_forms",
+        lambda parts, *args: handed.extend(sum(parts, [])) or forms_of(parts, *args),
+    )
+    monkeypatch.setattr(
+        fenicsbeam.jit,
+        "_module_names",
+        lambda part, *args: compiled.extend(part) or names(part, *args),
+    )
+    Solver(discretise(scene, MPI.COMM_WORLD))
+    distinct = {labels(f).key for f in handed}  # type: ignore[union-attr]
+    assert len(compiled) == len(distinct) <= len(handed) - 5
+
+
+def test_labels_hold_the_structure_not_the_names() -> None:
+    """Group 1's Newton block with its two joint ids swapped is still group 0's twin (the ids
+    are names); with one integral changed, or another quadrature, it is not."""
+    forms = _forms(discretise(fenicsbeam.load_scene(MESHES / "lee_frame.toml"), MPI.COMM_WORLD))
+    J00, J11 = forms["J00"], forms["J11"]
+    swap = {0: 1, 1: 0}
+
+    def remade(change) -> ufl.Form:
+        return ufl.Form([change(itg) for itg in J11.integrals()])
+
+    def ids(itg):
+        if itg.integral_type() != "interior_facet":
+            return itg
+        return itg.reconstruct(subdomain_id=swap[itg.subdomain_id()])
+
+    def doubled(itg):
+        if itg.integral_type() != "interior_facet" or itg.subdomain_id() != 0:
+            return itg
+        return itg.reconstruct(2 * itg.integrand())
+
+    def quadrature(itg):
+        if itg.integral_type() != "cell":
+            return itg
+        return itg.reconstruct(metadata={**itg.metadata(), "quadrature_degree": 5})
+
+    key = labels(J00).key  # type: ignore[union-attr]
+    assert labels(remade(ids)).key == key  # type: ignore[union-attr]
+    for change in (doubled, quadrature):
+        assert labels(remade(change)).key != key  # type: ignore[union-attr]
+    assert labels(ufl.Form((ufl.Constant(J00.ufl_domain()) * ufl.dx).integrals())) is None
+
+
+def test_a_numbering_is_read_back() -> None:
+    """The index's line of a numbering gives it back; a line not well formed gives none."""
+    forms = _forms(discretise(fenicsbeam.load_scene(MESHES / "lee_frame.toml"), MPI.COMM_WORLD))
+    for form in forms.values():
+        numbering = labels(form).numbering(form)  # type: ignore[union-attr]
+        assert Numbering.parse(numbering.text()) == numbering
+    for bad in ("", "c=1;k=;s=", "c=1;k=0;s=cell:0", "c=a;k=0;s=", "c=;k=;s=volume:0:0"):
+        assert Numbering.parse(bad) is None
+
+
+def _residual(solver: Solver, x) -> np.ndarray:
+    """The solver's callbacks' residual at ``x``."""
+    b = solver._nlp.b.duplicate()
+    solver._callbacks.residual(solver.snes, x, b)
+    return b.array_r.copy()
+
+
+def _newton_matrix(solver: Solver, x) -> list[np.ndarray]:
+    """The solver's callbacks' Newton matrix at ``x`` (its CSR arrays), the "mip" predictor
+    moved on from the anchored state."""
+    solver.problem.predictor.restart()
+    A = _matrix(solver)
+    solver._callbacks.jacobian(solver.snes, x, A, A)
+    return [a.copy() for a in A.getValuesCSR()]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("kind", sorted(PROBLEMS))
+def test_a_twin_computes_what_its_own_module_does(kind: str, monkeypatch) -> None:
+    """A chain whose groups are twins (3D, and planar through the half-angle chain rule): the
+    residual and Newton matrix made with one module per pair of twins are those made with
+    every form's own module, to the last bit, at a state off the reference one."""
+    problem = PROBLEMS[kind](SCENES["hanging_chain"]())
+    shared = Solver(problem)
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    own = Solver(problem)
+    monkeypatch.undo()
+    problem.set_load_factor(0.7)
+    x = _perturbed(shared)
+    b, b_own = _residual(shared, x), _residual(own, x)  # (both before a matrix moves "mip" on)
+    assert np.linalg.norm(b) > 0
+    assert np.array_equal(b, b_own)
+    for part, part_own in zip(_newton_matrix(shared, x), _newton_matrix(own, x), strict=True):
+        assert np.array_equal(part, part_own)
+
+
+def test_a_module_made_from_a_twin_serves_the_other(monkeypatch) -> None:
+    """A joint block (group 1's residual by group 0's unknowns) compiled alone, then its twin
+    (group 0's by group 1's) found through the index in its module: the twin assembles as
+    DOLFINx's form of its own module does, though the two number their data differently."""
+    problem = PROBLEMS["3d"](SCENES["odd_joints"]())
+    forms = _forms(problem)
+    first, twin = forms["J10"], forms["J01"]
+    jit, maps, comm = jit_options(), problem.entity_maps, MPI.COMM_WORLD
+    fenicsbeam.jit.compiled_forms([[first]], jit, comm)
+    (made,) = fenicsbeam.jit.forms([twin], [[twin]], jit, maps, comm)
+    numberings = [labels(f).numbering(f) for f in (first, twin)]  # type: ignore[union-attr]
+    assert numberings[0] != numberings[1]
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    ((own_ufcx,), own_module, _) = fenicsbeam.jit.compile_parts(comm, [[twin]], jit)[0]
+    assert own_module is not made.module  # (the first form's module served the twin)
+    monkeypatch.setattr(dolfinx.jit, "ffcx_jit", lambda *a, **k: (own_ufcx, own_module, None))
+    reference = dolfinx.fem.form(twin, entity_maps=maps)  # (DOLFINx's own way)
+    monkeypatch.undo()
+    A, A_ref = (dolfinx.fem.assemble_matrix(a) for a in (made, reference))
+    A.scatter_reverse()
+    A_ref.scatter_reverse()
+    assert np.array_equal(A.indptr, A_ref.indptr) and np.array_equal(A.indices, A_ref.indices)
+    assert np.abs(A.data).max() > 0
+    assert np.array_equal(A.data, A_ref.data)
