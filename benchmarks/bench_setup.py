@@ -21,8 +21,9 @@ arc length: the exact tangent). Phases:
   Dirichlet conditions;
 * forms (UFL): the energies, the residual, the Newton matrix and the "mip" residual as UFL
   forms;
-* signatures, keys (UFL): the forms' structure keys (the JIT cache's index), their
-  signatures where the index has no entry;
+* signatures, keys (UFL): the forms' structure keys, or for a chain's groups their labels
+  (``fenicsbeam.canonical``; the JIT cache's index), their signatures where the index has
+  no entry;
 * cache look-up: finding and loading the compiled modules;
 * DOLFINx forms: ``dolfinx.fem.Form`` objects (and the half-angle chain rule's);
 * SNES: the ``NonlinearProblem`` (matrix, vectors, KSP) and the solver's own callbacks;
@@ -125,6 +126,7 @@ def instrument(timer: PhaseTimer) -> None:
     timer.wrap(ufl.form.Form, "_compute_signature", "signatures, keys (UFL)")
     timer.wrap(jit, "sign", "signatures, keys (UFL)")  # (fenicsbeam.signature: UFL's, faster)
     timer.wrap(jit, "structure_key", "signatures, keys (UFL)")  # (the index's)
+    timer.wrap(jit, "labels", "signatures, keys (UFL)")  # (the index's, for a chain's groups)
     timer.wrap(jit, "compiled_forms", "cache look-up")
     timer.wrap(jit, "forms", "DOLFINx forms")
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")

@@ -26,6 +26,7 @@ only a second module.
 from __future__ import annotations
 
 import hashlib
+import marshal
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,7 +50,7 @@ from ufl.utils.counted import Counted
 
 from .signature import _store_analysis, fast
 
-__all__ = ["Binding", "Labels", "Numbering", "bind", "integration_domains", "labels"]
+__all__ = ["Binding", "Labels", "Numbering", "bind", "integration_domains", "labels", "stored"]
 
 #: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
 _DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
@@ -67,6 +68,9 @@ class _Anonymous(dict[Any, int]):
 
     def __missing__(self, key: Any) -> int:
         return 0
+
+
+_ANONYMOUS = _Anonymous()
 
 
 class _FirstMet(dict[Any, int]):
@@ -170,50 +174,89 @@ class Binding:
     subdomains: dict[tuple[str, int], int] | None  # None: the same ids
 
 
-def _walk(root: Any) -> tuple[dict[Any, int], list[str], list[Any], int]:
-    """The distinct nodes of an expression in post-order: (places, lines, terminals, root).
+@dataclass
+class _Graph:
+    """A form's expressions as one graph of distinct nodes (by UFL's equality), in post-order.
 
-    Nodes are told apart by UFL's equality; a node's line is its type and its operands'
-    places, a terminal's is left empty (filled by the caller).
+    Node ``k``: its type code (-1 for a terminal), its operands' nodes; the terminals by node;
+    each integral's root node, in UFL's order of the integrals.
     """
+
+    codes: list[int]
+    operands: list[tuple[int, ...]]
+    terminals: dict[int, Any]
+    roots: list[int]
+
+
+def _graph(form: ufl.Form) -> _Graph:
+    """The graph of ``form``'s integrands (one walk, the nodes UFL's equality tells apart)."""
     place: dict[Any, int] = {}
-    lines: list[str] = []
-    terminals: list[Any] = []
+    graph = _Graph([], [], {}, [])
 
     def visit(e: Any) -> int:
         k = place.get(e)
         if k is not None:
             return k
+        children: tuple[int, ...] = ()
         if e._ufl_is_terminal_:
-            terminals.append(e)
-            lines.append("")
+            code = -1
         elif isinstance(e, BaseFormOperator):
             raise _Unhandled
         else:
-            ops = ",".join([str(visit(op)) for op in e.ufl_operands])
-            lines.append(f"n{e._ufl_typecode_}:{ops}")
-        k = place[e] = len(place)
+            code, children = e._ufl_typecode_, tuple([visit(op) for op in e.ufl_operands])
+        k = place[e] = len(graph.codes)
+        graph.codes.append(code)
+        graph.operands.append(children)
+        if code == -1:
+            graph.terminals[k] = e
         return k
 
-    root_place = visit(root)
-    return place, lines, terminals, root_place
+    graph.roots = [visit(itg.integrand()) for itg in form.integrals()]
+    return graph
 
 
-def _fill(
-    lines: list[str], place: dict[Any, int], terminals: list[Any], renumbering: dict[Any, int]
-) -> str:
-    """The expression's lines with each terminal's data under ``renumbering``."""
-    filled = list(lines)
-    indices: dict[Any, int] = {}  # (free indices numbered as the walk first meets them)
-    for t in terminals:
-        if isinstance(t, MultiIndex):
-            data: Any = compute_multiindex_hashdata(t, indices)
-        elif isinstance(t, _DATA):
-            data = t._ufl_signature_data_(renumbering)
+def _anonymous(t: Any) -> int:
+    """A number for a terminal's data without its names (the same in every process)."""
+    if not isinstance(t, _DATA):
+        raise _Unhandled
+    text = repr(t._ufl_signature_data_(_ANONYMOUS)).encode("utf-8")
+    return int.from_bytes(hashlib.blake2b(text, digest_size=8).digest())
+
+
+def _integrand(
+    graph: _Graph, root: int, anonymous: dict[int, int]
+) -> tuple[list[tuple[int, Any]], list[int]]:
+    """One integrand's structure without the names of its data, and its data in order.
+
+    Its nodes as a walk from ``root`` first meets them, each as its type and its operands'
+    places (which tells apart two data of the same kind: a derivative by the coefficient
+    restricted "+" or by the one restricted "-"), the terminals as their data without names
+    (free indices numbered as met); and the terminals with names (coefficients, constants,
+    arguments, ...), as graph nodes, in the order met.
+    """
+    codes, operands, terminals = graph.codes, graph.operands, graph.terminals
+    place: dict[int, int] = {}
+    items: list[tuple[int, Any]] = []
+    named: list[int] = []
+    indices: dict[Any, int] = {}
+
+    def walk(k: int) -> int:
+        found = place.get(k)
+        if found is not None:
+            return found
+        if codes[k] != -1:
+            item: tuple[int, Any] = (codes[k], tuple([walk(c) for c in operands[k]]))
+        elif isinstance(terminals[k], MultiIndex):
+            item = (-1, compute_multiindex_hashdata(terminals[k], indices))
         else:
-            raise _Unhandled
-        filled[place[t]] = f"t{data!r}"
-    return "\n".join(filled)
+            item = (-2, anonymous[k])
+            named.append(k)
+        place[k] = len(items)
+        items.append(item)
+        return place[k]
+
+    walk(root)
+    return items, named
 
 
 def labels(form: ufl.Form) -> Labels | None:
@@ -236,54 +279,74 @@ def labels(form: ufl.Form) -> Labels | None:
     return found
 
 
+def stored(form: ufl.Form) -> Labels | None:
+    """The labels :func:`labels` stored on ``form``, without making them (``None``: none)."""
+    found = form._cache.get(_CACHE_KEY)
+    return found if isinstance(found, Labels) else None
+
+
 def _labels(form: ufl.Form) -> Labels | None:
-    anonymous = _Anonymous()
-    walks = []
+    integrals = form.integrals()
+    ids = [itg.subdomain_id() for itg in integrals]
+    if any(not isinstance(i, int) or isinstance(i, bool) for i in ids):
+        return None
     try:
-        for itg in form.integrals():
-            if not isinstance(itg.subdomain_id(), int) or isinstance(itg.subdomain_id(), bool):
-                return None
-            place, lines, terminals, root = _walk(itg.integrand())
-            metadata = repr(canonicalize_metadata(itg.metadata()))
-            text = _fill(lines, place, terminals, anonymous) + metadata
-            digest = hashlib.blake2b(text.encode("utf-8"), digest_size=16).hexdigest()
-            walks.append((itg, place, lines, terminals, root, digest, metadata))
+        graph = _graph(form)
+        anonymous = {
+            k: _anonymous(t) for k, t in graph.terminals.items() if not isinstance(t, MultiIndex)
+        }
+        walks = {r: _integrand(graph, r, anonymous) for r in graph.roots}
     except (RecursionError, _Unhandled):
         return None
+    # (Python's hash of tuples of integers, the same in every process, only orders the
+    # integrals: a collision costs at worst a missed twin)
+    shape = {r: hash(tuple(items)) for r, (items, _) in walks.items()}
     # what structure_key stores on the form (UFL's analysis: its constants, arguments, ...)
-    if _store_analysis(form, list(dict.fromkeys(t for w in walks for t in w[3]))) is None:
+    if _store_analysis(form, list(graph.terminals.values())) is None:
         return None
-    # each type's subdomain ids, by the digests of the integrals they hold (then by id)
-    held: dict[tuple[str, int], list[str]] = {}
-    for itg, *_, digest, _ in walks:
-        held.setdefault((itg.integral_type(), itg.subdomain_id()), []).append(digest)
+    kinds = [itg.integral_type() for itg in integrals]
+    metadata = [repr(canonicalize_metadata(itg.metadata())) for itg in integrals]
+    # each type's subdomain ids, by the shapes of the integrals they hold (then by id)
+    held: dict[tuple[str, int], list[tuple[int, str]]] = {}
+    for kind, i, root, meta in zip(kinds, ids, graph.roots, metadata, strict=True):
+        held.setdefault((kind, i), []).append((shape[root], meta))
     subdomains: dict[tuple[str, int], int] = {}
-    for kind in dict.fromkeys(t for t, _ in held):
-        ids = sorted((sorted(d), i) for (t, i), d in held.items() if t == kind)
-        subdomains.update({(kind, i): c for c, (_, i) in enumerate(ids)})
-
-    def order(w: tuple[Any, ...]) -> tuple[Any, ...]:
-        kind = w[0].integral_type()
-        return (kind, subdomains[(kind, w[0].subdomain_id())], w[5], w[6])
-
-    walks.sort(key=order)
+    for kind in dict.fromkeys(kinds):
+        ranked = sorted((sorted(h), i) for (t, i), h in held.items() if t == kind)
+        subdomains.update({(kind, i): c for c, (_, i) in enumerate(ranked)})
+    order = sorted(
+        range(len(integrals)),
+        key=lambda j: (
+            kinds[j], subdomains[(kinds[j], ids[j])], shape[graph.roots[j]], metadata[j], j
+        ),
+    )  # fmt: skip
+    # the description: each integral in that order, its terminals numbered as first met
     numbers = _FirstMet()
-    description: list[str] = []
-    try:
-        for itg, place, lines, terminals, root, _, metadata in walks:
-            kind = itg.integral_type()
-            head = (
-                itg.ufl_domain()._ufl_signature_data_(numbers), kind,
-                tuple(
-                    (d._ufl_signature_data_(numbers), it)
-                    for d, it in itg.extra_domain_integral_type_map().items()
-                ),
-                subdomains[(kind, itg.subdomain_id())], metadata, root,
-            )  # fmt: skip
-            description += [repr(head), _fill(lines, place, terminals, numbers)]
-    except _Unhandled:
-        return None
-    key = hashlib.blake2b("\n".join(description).encode("utf-8"), digest_size=32).hexdigest()
+    data: list[str] = []  # each named terminal's data, in the order met
+    met_at: dict[int, int] = {}  # graph node -> its place in ``data``
+    description = hashlib.blake2b(digest_size=32)
+    for j in order:
+        itg = integrals[j]
+        head = (
+            itg.ufl_domain()._ufl_signature_data_(numbers), kinds[j],
+            tuple(
+                (d._ufl_signature_data_(numbers), it)
+                for d, it in itg.extra_domain_integral_type_map().items()
+            ),
+            subdomains[(kinds[j], ids[j])], metadata[j],
+        )  # fmt: skip
+        items, named = walks[graph.roots[j]]
+        refs = []
+        for k in named:
+            r = met_at.get(k)
+            if r is None:
+                r = met_at[k] = len(data)
+                data.append(repr(graph.terminals[k]._ufl_signature_data_(numbers)))
+            refs.append(r)
+        # (marshal: the structure's integers as bytes, 15 times faster than their repr)
+        description.update(marshal.dumps((repr(head), items, refs), 2))
+    description.update(marshal.dumps(data, 2))
+    key = description.hexdigest()
     met = list(numbers)  # (in the order numbered: each class's numbers increase)
     coefficients = tuple(c for c in met if isinstance(c, Coefficient))
     constants = tuple(c for c in met if isinstance(c, Constant))
@@ -295,7 +358,7 @@ def bind(form: ufl.Form, numbering: Numbering | None) -> Binding:
 
     ``None``: the module is ``form``'s own (UFL's order, the same ids).
     """
-    found = labels(form) if numbering is not None else None
+    found = stored(form) if numbering is not None else None
     if numbering is None or found is None:
         return Binding(tuple(form.coefficients()), tuple(form.constants()), None)
     own = {(t, c): i for (t, i), c in found.subdomains.items()}

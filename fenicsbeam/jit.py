@@ -49,7 +49,7 @@ import numpy as np
 import ufl
 import ufl.corealg.dag_traverser
 
-from .canonical import Binding, Numbering, bind, integration_domains, labels
+from .canonical import Binding, Numbering, bind, integration_domains, labels, stored
 from .signature import sign, structure_key
 
 __all__ = [
@@ -312,14 +312,14 @@ def _module_names(
 
 
 def _numbering(form: ufl.Form) -> Numbering | None:
-    """How ``form`` numbers its data in canonical numbers (``None``: it has no labels)."""
-    found = labels(form)
+    """How ``form`` numbers its data in canonical numbers (``None``: no labels made)."""
+    found = stored(form)
     return found.numbering(form) if found is not None else None
 
 
 def _key(form: ufl.Form) -> str | None:
-    """A form's key in the index: its labels' (names aside), else its structure key."""
-    found = labels(form)
+    """A form's key in the index: its labels' (names aside) where made, else its structure key."""
+    found = stored(form)
     if found is not None:
         return "labels " + found.key
     key = structure_key(form)
@@ -591,24 +591,26 @@ class Compiled(NamedTuple):
 
 
 def compiled_forms(
-    parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm
+    parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm, twins: bool = True
 ) -> dict[int, Compiled]:
     """``id`` of each form of ``parts`` -> its :class:`Compiled` code (collective).
 
-    Forms equal up to the names of their data (the same :func:`.canonical.labels` key) are
-    compiled once, as the first of them, in its part; a part left with none is not compiled.
+    With ``twins``, forms equal up to the names of their data (the same
+    :func:`.canonical.labels` key) are compiled once, as the first of them, in its part; a
+    part left with none is not compiled. Without, no labels are made (a problem of one group
+    has no twins: its forms are keyed by their structure keys, 5-25 % faster).
     """
     first: dict[str, ufl.Form] = {}
-    twins: list[tuple[ufl.Form, ufl.Form]] = []  # (form, the form compiled for it)
+    copies: list[tuple[ufl.Form, ufl.Form]] = []  # (form, its twin compiled for it)
     unique = []
     for part in parts:
         kept = []
         for form in part:
-            found = labels(form)
+            found = labels(form) if twins else None
             if found is None:
                 kept.append(form)
             elif found.key in first:
-                twins.append((form, first[found.key]))
+                copies.append((form, first[found.key]))
             else:
                 first[found.key] = form
                 kept.append(form)
@@ -622,7 +624,7 @@ def compiled_forms(
         for f, obj, n in zip(part, objects, numberings, strict=True):
             compiled[id(f)] = Compiled(obj, module, bind(f, n))
             numbering[id(f)] = n
-    for form, source in twins:
+    for form, source in copies:
         ufcx_form, module, _ = compiled[id(source)]
         compiled[id(form)] = Compiled(ufcx_form, module, bind(form, numbering[id(source)]))
     return compiled

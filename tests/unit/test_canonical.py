@@ -49,7 +49,7 @@ def test_a_chain_s_two_groups_are_twins(name: str, monkeypatch) -> None:
     monkeypatch.setattr(
         fenicsbeam.jit,
         "compiled_forms",
-        lambda parts, *args: handed.extend(sum(parts, [])) or forms_of(parts, *args),
+        lambda parts, *args, **kw: handed.extend(sum(parts, [])) or forms_of(parts, *args, **kw),
     )
     monkeypatch.setattr(
         fenicsbeam.jit,
@@ -103,6 +103,12 @@ def test_a_numbering_is_read_back() -> None:
         assert Numbering.parse(bad) is None
 
 
+def _without_labels(monkeypatch) -> None:
+    """The JIT as without fenicsbeam.canonical: every form its own module."""
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    monkeypatch.setattr(fenicsbeam.jit, "stored", lambda form: None)
+
+
 def _residual(solver: Solver, x) -> np.ndarray:
     """The solver's callbacks' residual at ``x``."""
     b = solver._nlp.b.duplicate()
@@ -127,7 +133,7 @@ def test_a_twin_computes_what_its_own_module_does(kind: str, monkeypatch) -> Non
     every form's own module, to the last bit, at a state off the reference one."""
     problem = PROBLEMS[kind](SCENES["hanging_chain"]())
     shared = Solver(problem)
-    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    _without_labels(monkeypatch)
     own = Solver(problem)
     monkeypatch.undo()
     problem.set_load_factor(0.7)
@@ -151,7 +157,7 @@ def test_a_module_made_from_a_twin_serves_the_other(monkeypatch) -> None:
     (made,) = fenicsbeam.jit.forms([twin], [[twin]], jit, maps, comm)
     numberings = [labels(f).numbering(f) for f in (first, twin)]  # type: ignore[union-attr]
     assert numberings[0] != numberings[1]
-    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    _without_labels(monkeypatch)
     ((own_ufcx,), own_module, _) = fenicsbeam.jit.compile_parts(comm, [[twin]], jit)[0]
     assert own_module is not made.module  # (the first form's module served the twin)
     monkeypatch.setattr(dolfinx.jit, "ffcx_jit", lambda *a, **k: (own_ufcx, own_module, None))

@@ -94,17 +94,19 @@ def test_a_key_changes_with_the_forms_structure() -> None:
         assert structure_key(changed) not in (None, structure_key(form))
 
 
-def test_a_bad_index_entry_is_found_again(monkeypatch) -> None:
+@pytest.mark.parametrize("name", ["bend45", "lee_frame"])
+def test_a_bad_index_entry_is_found_again(name: str, monkeypatch) -> None:
     """A truncated or foreign index file is not trusted: the signatures name the module,
-    and the entry is written again."""
-    part = _parts(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)[0]
+    and the entry is written again (one form keyed by its structure, and by its labels)."""
+    part = _parts(fenicsbeam.load_scene(MESHES / f"{name}.toml"), monkeypatch)[0]
     options, jit = fenicsbeam.jit._options(jit_options())
     entry = fenicsbeam.jit._index_entry(part, options, jit)
     assert entry is not None
     good = entry.read_text()
-    assert ";s=cell:0:0" in good  # (the forms' numberings)
+    assert (";s=cell:0:0" in good) == (name == "lee_frame")  # (the labels' numberings)
     bads = ["", "libffcx_forms_x\n", "rm -rf /\nform_a\n", good.replace("form_", "f-")]
-    bads += [good.replace("c=", "c=x"), good.replace(";s=", ";"), good.replace("cell:", "x:")]
+    if name == "lee_frame":
+        bads += [good.replace("c=", "c=x"), good.replace(";s=", ";"), good.replace("cell:", "x:")]
     for bad in bads:
         entry.write_text(bad)
         assert fenicsbeam.jit._read_index(entry, len(part)) is None
