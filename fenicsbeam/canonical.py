@@ -5,8 +5,10 @@ makes one group's forms makes the other's: group 1's Newton block is group 0's w
 functions, its cells' subdomain id, and the joints' two sides (which subdomain id holds the
 joints where the group is the parent) swapped. UFL's signature tells them apart (it numbers
 coefficients in the order they were made, and hashes subdomain ids as they are), so FFCx
-generated, and GCC compiled, the same kernels once per group: Lee's frame made eleven forms'
-code where six differ, a third of its cold start (``benchmarks/bench_cold.py``).
+generated, and GCC compiled, the same kernels once per group: Lee's frame made twelve forms'
+code where seven differ, 4.4 of its 11.3 s cold start (``benchmarks/bench_cold.py``). Where
+the groups meet their joints differently, their beams' integrals are still twins: in 3D the
+JIT compiles forms in pieces (:func:`fenicsbeam.jit.pieces`).
 
 :func:`labels` describes a form as UFL's signature does, but with its counted terminals
 (coefficients, constants) and its meshes numbered in the order a walk of its integrals, in
@@ -28,7 +30,7 @@ from __future__ import annotations
 import hashlib
 import marshal
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import ufl
@@ -50,7 +52,17 @@ from ufl.utils.counted import Counted
 
 from .signature import _store_analysis, fast
 
-__all__ = ["Binding", "Labels", "Numbering", "bind", "integration_domains", "labels", "stored"]
+__all__ = [
+    "Binding",
+    "Compiled",
+    "Labels",
+    "Numbering",
+    "Split",
+    "bind",
+    "integration_domains",
+    "labels",
+    "stored",
+]
 
 #: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
 _DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
@@ -172,6 +184,26 @@ class Binding:
     coefficients: tuple[Any, ...]
     constants: tuple[Any, ...]
     subdomains: dict[tuple[str, int], int] | None  # None: the same ids
+
+
+class Compiled(NamedTuple):
+    """A form's compiled code: the UFCx form and module computing it, and its binding.
+
+    The binding is the form's data in the order the module takes it (:func:`.canonical.bind`).
+    """
+
+    ufcx_form: Any
+    module: Any
+    binding: Binding
+
+
+class Split(NamedTuple):
+    """A form compiled in pieces, each with its compiled code.
+
+    The pieces: its beams' integrals and its joints' (:func:`.jit.pieces`).
+    """
+
+    pieces: list[tuple[ufl.Form, Compiled]]
 
 
 @dataclass

@@ -8,8 +8,10 @@ module FFCx finds, and the reverse). Where several parts are to be compiled, eac
 is generated in a forked process (:func:`generators` of them at once: Python runs on one core
 per process), and each part's C compiler is started, in the background, as soon as its code
 is written. Forms equal up to the names of their data (a chain's two groups' blocks,
-:mod:`fenicsbeam.canonical`) are compiled once. :func:`forms` makes the DOLFINx forms, each
-with its data in the order of the module that computes it.
+:mod:`fenicsbeam.canonical`) are compiled once; in 3D a form is compiled in pieces, its
+beams' integrals apart from its joints' (:func:`pieces`), so that two groups' beams are
+twins where their joints differ. :func:`forms` makes the DOLFINx forms, each with its data
+in the order of the module that computes it, a form in pieces joined again.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import IO, Any
 
 from mpi4py import MPI
 
@@ -48,12 +50,13 @@ import ffcx.naming
 import numpy as np
 import ufl
 import ufl.corealg.dag_traverser
+from dolfinx.fem import IntegralType
 
-from .canonical import Binding, Numbering, bind, integration_domains, labels, stored
-from .signature import sign, structure_key
+from . import nodal
+from .canonical import Compiled, Numbering, Split, bind, integration_domains, labels, stored
+from .signature import make_form, sign, structure_key
 
 __all__ = [
-    "Compiled",
     "compile_parts",
     "compiled_forms",
     "create_form",
@@ -579,27 +582,55 @@ def _on_rank_0_first(
     return compiled if comm.rank == 0 else _compile_parts(parts, jit)
 
 
-class Compiled(NamedTuple):
-    """A form's compiled code: the UFCx form and module computing it, and its binding.
+#: Integral types compiled apart from the others in a split form (:func:`pieces`): the
+#: joints' (interior facets), which differ between a chain's two groups where the beams'
+#: integrals (cells, ends) do not.
+_APART = ("interior_facet",)
 
-    The binding is the form's data in the order the module takes it (:func:`.canonical.bind`).
+
+#: The most coefficients a joined form may have: DOLFINx 0.11 takes each integral's
+#: coefficients as indices of type int8.
+_MOST_COEFFICIENTS = 127
+
+
+def pieces(form: ufl.Form) -> list[ufl.Form]:
+    """A form in pieces: its beams' integrals (cells, ends), then its joints' (interior facets).
+
+    ``[form]`` where it has only one kind, a subdomain id that is not a number, a piece
+    without labels, or more coefficients than a joined form takes.
     """
-
-    ufcx_form: Any
-    module: Any
-    binding: Binding
+    integrals = form.integrals()
+    beams = [itg for itg in integrals if itg.integral_type() not in _APART]
+    joints = [itg for itg in integrals if itg.integral_type() in _APART]
+    ids = [itg.subdomain_id() for itg in integrals]
+    if not beams or not joints or not all(type(i) is int for i in ids):
+        return [form]
+    split = [make_form(beams), make_form(joints)]
+    if any(labels(p) is None for p in split):  # (labels also list the coefficients)
+        return [form]
+    if sum(len(p.coefficients()) for p in split) > _MOST_COEFFICIENTS:
+        return [form]
+    return split
 
 
 def compiled_forms(
-    parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm, twins: bool = True
-) -> dict[int, Compiled]:
-    """``id`` of each form of ``parts`` -> its :class:`Compiled` code (collective).
+    parts: list[list[ufl.Form]], jit: dict[str, Any], comm: MPI.Comm, twins: bool = True,
+    split: bool = False,
+) -> dict[int, Compiled | Split]:  # fmt: skip
+    """``id`` of each form of ``parts`` -> its compiled code (collective).
 
     With ``twins``, forms equal up to the names of their data (the same
     :func:`.canonical.labels` key) are compiled once, as the first of them, in its part; a
     part left with none is not compiled. Without, no labels are made (a problem of one group
-    has no twins: its forms are keyed by their structure keys, 5-25 % faster).
+    has no twins: its forms are keyed by their structure keys, 5-25 % faster). With
+    ``split`` too, each form is compiled in :func:`pieces` (a :class:`.canonical.Split`),
+    so that two groups' beams' integrals are twins where their joints differ.
     """
+    split_into: dict[int, list[ufl.Form]] = {}
+    if twins and split:
+        parts = [
+            [p for f in part for p in split_into.setdefault(id(f), pieces(f))] for part in parts
+        ]
     first: dict[str, ufl.Form] = {}
     copies: list[tuple[ufl.Form, ufl.Form]] = []  # (form, its twin compiled for it)
     unique = []
@@ -616,7 +647,7 @@ def compiled_forms(
                 kept.append(form)
         if kept:
             unique.append(kept)
-    compiled: dict[int, Compiled] = {}
+    compiled: dict[int, Compiled | Split] = {}
     numbering: dict[int, Numbering | None] = {}
     for part, (objects, module, numberings) in zip(
         unique, compile_parts(comm, unique, jit), strict=True
@@ -625,17 +656,26 @@ def compiled_forms(
             compiled[id(f)] = Compiled(obj, module, bind(f, n))
             numbering[id(f)] = n
     for form, source in copies:
-        ufcx_form, module, _ = compiled[id(source)]
+        ufcx_form, module, _ = compiled[id(source)]  # type: ignore[misc]
         compiled[id(form)] = Compiled(ufcx_form, module, bind(form, numbering[id(source)]))
+    for key, split_form in split_into.items():
+        if len(split_form) > 1:
+            compiled[key] = Split([(p, compiled[id(p)]) for p in split_form])  # type: ignore[misc]
     return compiled
 
 
-def create_form(form: ufl.Form, code: Compiled, entity_maps: list[Any]) -> dolfinx.fem.Form:
+def create_form(
+    form: ufl.Form, code: Compiled | Split, entity_maps: list[Any], cache: Path
+) -> dolfinx.fem.Form:
     """The DOLFINx form of ``form`` from its compiled code.
 
     What :func:`dolfinx.fem.form` does with a module of the form's own, here with the form's
-    data in the module's order (:class:`Compiled`).
+    data in the module's order (:class:`.canonical.Compiled`); a split form (:func:`pieces`)
+    is one DOLFINx form with the integrals of its pieces' modules (:func:`_joined_form`;
+    ``cache``: the JIT cache's folder, where the wrappers' library is).
     """
+    if isinstance(code, Split):
+        return _joined_form(code, entity_maps, cache)
     (domain,) = list(form.subdomain_data().keys())
     ufcx_form, module, binding = code
     coefficients = [
@@ -654,9 +694,84 @@ def create_form(form: ufl.Form, code: Compiled, entity_maps: list[Any]) -> dolfi
     return dolfinx.fem.Form(cpp, ufcx_form, None, module)
 
 
+def _joined_form(split: Split, entity_maps: list[Any], cache: Path) -> dolfinx.fem.Form:
+    """One DOLFINx form with the integrals of a split form's pieces' modules (collective).
+
+    Its coefficients and constants are each piece's, in the piece's module's order, one
+    piece after the other (a function may appear twice). A kernel reads its own module's
+    data from the start of ``w`` and ``c``: those of the pieces after the first are wrapped
+    to read them at their piece's offsets (:func:`.nodal.shifted_kernels`; an interior
+    facet's ``w`` holds each coefficient twice, for its two sides). The mesh and the
+    arguments are the first piece's (the pieces carry UFL's analysis: the whole form is not
+    walked again).
+    """
+    lead = split.pieces[0][0]
+    (domain,) = list(lead.subdomain_data().keys())
+    coefficients: list[Any] = []
+    constants: list[Any] = []
+    planned = []  # (type, id, kernel, w offset, c offset, entities, first coefficient, active)
+    permutations = False
+    w = c = 0  # (the offsets of the piece's data)
+    for piece, (ufcx_form, module, binding) in split.pieces:
+        first = len(coefficients)
+        own = [
+            binding.coefficients[ufcx_form.original_coefficient_positions[i]]
+            for i in range(ufcx_form.num_coefficients)
+        ]
+        domains = integration_domains(piece, ufcx_form, binding)
+        offsets = ufcx_form.form_integral_offsets
+        for t in range(len(IntegralType)):
+            kind = IntegralType(t)
+            for j in range(offsets[t], offsets[t + 1]):
+                itg, i = ufcx_form.form_integrals[j], ufcx_form.form_integral_ids[j]
+                (entities,) = [e for k, e in domains.get(kind, []) if k == i]
+                kernel = int(module.ffi.cast("uintptr_t", itg.tabulate_tensor_float64))
+                active = [bool(itg.enabled_coefficients[k]) for k in range(len(own))]
+                sides = 2 if kind == IntegralType.interior_facet else 1
+                planned.append((kind, i, kernel, sides * w, c, entities, first, active))
+                permutations |= bool(itg.needs_facet_permutations)
+        coefficients += own
+        constants += binding.constants
+        w += sum(f.function_space.element.space_dimension for f in own)
+        c += sum(int(np.prod(k.ufl_shape)) for k in binding.constants)
+    keep = _Keep([module for _, (_, module, _) in split.pieces])
+    shifted = [(kernel, dw, dc) for _, _, kernel, dw, dc, *_ in planned if dw or dc]
+    comm = domain.ufl_cargo().comm
+    pointers = iter(nodal.shifted_kernels(shifted, comm, cache, keep) if shifted else [])
+    integrals: dict[Any, list[Any]] = {}
+    for kind, i, kernel, dw, dc, entities, first, active in planned:
+        at = first + np.flatnonzero(active)  # (the active coefficients' indices, as int8)
+        pointer = next(pointers) if dw or dc else kernel
+        integrals.setdefault(kind, []).append(
+            (i, pointer, np.asarray(entities), at.astype(np.int8))
+        )
+    for kind, listed in integrals.items():
+        if len({i for i, *_ in listed}) != len(listed):  # (pieces hold distinct types)
+            raise RuntimeError(f"JIT: two pieces of a form integrate {kind.name} {listed[0][0]}")
+    cpp = dolfinx.fem.forms.form_cpp_class(dolfinx.default_scalar_type)(
+        [a.ufl_function_space()._cpp_object for a in lead.arguments()],
+        {kind: sorted(listed, key=lambda x: x[0]) for kind, listed in integrals.items()},
+        [f._cpp_object for f in coefficients],
+        [k._cpp_object for k in constants],
+        permutations,
+        [m._cpp_object for m in entity_maps],
+        domain.ufl_cargo(),
+    )
+    joined = dolfinx.fem.Form(cpp, None, None, keep.modules)
+    joined._fenicsbeam_keep = keep  # type: ignore[attr-defined]
+    return joined
+
+
+class _Keep:
+    """What a joined form's kernels live in: its pieces' modules and wrappers' slots."""
+
+    def __init__(self, modules: list[Any]):
+        self.modules = modules
+
+
 def forms(
     nested: Any, parts: list[list[ufl.Form]], jit: dict[str, Any], maps: list[Any],
-    comm: MPI.Comm, compiled: dict[int, Compiled] | None = None,
+    comm: MPI.Comm, compiled: dict[int, Compiled | Split] | None = None,
 ) -> Any:  # fmt: skip
     """The DOLFINx forms of the nested lists of forms ``nested``, compiled in ``parts``.
 
@@ -667,12 +782,13 @@ def forms(
     compiled = dict(compiled or {})
     if parts:
         compiled.update(compiled_forms(parts, jit, comm))
+    cache = Path(_options(jit)[1]["cache_dir"])
 
     def create(f: Any) -> Any:
         if isinstance(f, list | tuple):
             return [create(g) for g in f]
         if isinstance(f, ufl.Form) and id(f) in compiled:
-            return create_form(f, compiled[id(f)], maps)
+            return create_form(f, compiled[id(f)], maps, cache)
         return dolfinx.fem.form(f, entity_maps=maps) if f is not None else None
 
     return create(nested)

@@ -38,10 +38,9 @@ import numpy as np
 import ufl
 from dolfinx.fem.forms import form_cpp_class
 
-from .canonical import Binding, integration_domains
-from .jit import Compiled
+from .canonical import Binding, Compiled, integration_domains
 
-__all__ = ["chain_rule_forms", "is_mapped"]
+__all__ = ["chain_rule_forms", "is_mapped", "shifted_kernels"]
 
 #: UFCx integral types in the order of ``form_integral_offsets``
 _RESTRICTIONS = {0: 1, 1: 1, 2: 2, 3: 1, 4: 1}
@@ -148,6 +147,25 @@ static void fb_run(int k, double* restrict A, const double* restrict w,
   fb_apply(A, A4, w, &fb_rows[k], fb_rank[k] == 2 ? &fb_cols[k] : NULL);
 }
 
+/* A kernel that reads its coefficients and constants at offsets (a form made of several
+   modules' integrals, fenicsbeam.jit): slot k's kernel with w + fb_w[k], c + fb_c[k]. */
+static int fb_w[FB_SLOTS], fb_c[FB_SLOTS];
+
+void fb_set_shift(int k, uintptr_t kernel, int w, int c)
+{
+  fb_kernels[k] = (fb_kernel*)kernel;
+  fb_w[k] = w;
+  fb_c[k] = c;
+}
+
+#define FB_SHIFT(k)                                                                   \
+  static void fb_shift_##k(double* restrict A, const double* restrict w,             \
+                           const double* restrict c, const double* restrict x,       \
+                           const int* restrict e, const uint8_t* restrict p, void* d)\
+  {                                                                                  \
+    fb_kernels[k](A, w + fb_w[k], c + fb_c[k], x, e, p, d);                          \
+  }
+
 #define FB_WRAP(k)                                                                    \
   static void fb_wrap_##k(double* restrict A, const double* restrict w,              \
                           const double* restrict c, const double* restrict x,        \
@@ -162,12 +180,15 @@ _MAX_TENSOR, _MAX_ROWS = 4096, 128
 
 
 def _library_source() -> str:
-    wraps = "".join(f"FB_WRAP({k})\n" for k in range(SLOTS))
+    wraps = "".join(f"FB_WRAP({k})\nFB_SHIFT({k})\n" for k in range(SLOTS))
     table = ", ".join(f"fb_wrap_{k}" for k in range(SLOTS))
+    shifts = ", ".join(f"fb_shift_{k}" for k in range(SLOTS))
     return (
         _HELPERS + _SLOT_CODE.replace("SLOTS_", str(SLOTS)) + wraps
         + f"fb_kernel* const fb_wrappers[FB_SLOTS] = {{{table}}};\n"
         + "uintptr_t fb_wrapper(int k) { return (uintptr_t)fb_wrappers[k]; }\n"
+        + f"fb_kernel* const fb_shifts[FB_SLOTS] = {{{shifts}}};\n"
+        + "uintptr_t fb_shift(int k) { return (uintptr_t)fb_shifts[k]; }\n"
     )  # fmt: skip
 
 
@@ -241,6 +262,13 @@ class _Libraries:
             library.fb_wrapper.restype = ctypes.c_void_p
             ints = ctypes.POINTER(ctypes.c_int)
             library.fb_set.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints]
+            library.fb_shift.restype = ctypes.c_void_p
+            library.fb_set_shift.argtypes = [
+                ctypes.c_int,
+                ctypes.c_void_p,
+                ctypes.c_int,
+                ctypes.c_int,
+            ]
             if copy != target:
                 copy.unlink()  # (loaded: the file is no longer needed)
             self.free += [(len(self.loaded), k) for k in range(SLOTS)]
@@ -253,6 +281,26 @@ class _Libraries:
 
 
 _LIBRARIES = _Libraries()
+
+
+def shifted_kernels(
+    kernels: list[tuple[int, int, int]], comm: MPI.Comm, cache: Path, owner: Any
+) -> list[int]:
+    """Kernels that read their coefficients and constants at offsets (collective).
+
+    ``kernels``: (kernel pointer, offset in w, offset in c) each; the pointers of wrappers
+    that call each kernel with ``w + offset``, ``c + offset``, for a form whose integrals
+    come from several modules, each module's data after the others' (:mod:`fenicsbeam.jit`).
+    The wrappers' slots are freed with ``owner``, which must outlive the forms using them.
+    """
+    slots = _LIBRARIES.acquire(len(kernels), comm, cache)
+    numbers = [(_LIBRARIES.loaded.index(lib), k) for lib, k in slots]
+    weakref.finalize(owner, _LIBRARIES.release, numbers)
+    pointers = []
+    for (kernel, w, c), (library, k) in zip(kernels, slots, strict=True):
+        library.fb_set_shift(k, kernel, w, c)
+        pointers.append(int(library.fb_shift(k)))
+    return pointers
 
 
 class _Wrapped:

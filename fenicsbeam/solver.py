@@ -169,8 +169,13 @@ class Solver:
         residuals += [f for f in jit_forms.leaves(F_D) if all(f is not r for r in residuals)]
         parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
         comm = problem.beam_mesh.comm
-        twins = len(problem.groups) > 1  # (a chain's groups' forms: fenicsbeam.canonical)
-        compiled = jit_forms.compiled_forms(parts, jit, comm, twins=twins)
+        # a chain's groups' forms, equal up to names (fenicsbeam.canonical), compiled once; in
+        # 3D the beams' integrals apart from the joints' (the planar chain rule takes whole
+        # forms)
+        twins = len(problem.groups) > 1
+        compiled = jit_forms.compiled_forms(
+            parts, jit, comm, twins=twins, split=not problem.reduced
+        )
         if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
             F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
         self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)

@@ -36,7 +36,8 @@ def _forms(problem) -> dict[str, ufl.Form]:
 @pytest.mark.parametrize("name", ["lee_frame", "three_link_arm"])
 def test_a_chain_s_two_groups_are_twins(name: str, monkeypatch) -> None:
     """Group 1's forms are group 0's up to the names of their data (3D with the exact tangent,
-    and planar): one module computes both, and the set-up compiles one form of each pair."""
+    and planar): one module computes both; the set-up compiles no two forms (or pieces) of
+    one key."""
     scene = fenicsbeam.load_scene(MESHES / f"{name}.toml")
     forms = _forms(discretise(scene, MPI.COMM_WORLD))
     keys = {n: labels(f).key for n, f in forms.items()}  # type: ignore[union-attr]
@@ -57,8 +58,9 @@ def test_a_chain_s_two_groups_are_twins(name: str, monkeypatch) -> None:
         lambda part, *args: compiled.extend(part) or names(part, *args),
     )
     Solver(discretise(scene, MPI.COMM_WORLD))
-    distinct = {labels(f).key for f in handed}  # type: ignore[union-attr]
-    assert len(compiled) == len(distinct) <= len(handed) - 5
+    # (in 3D, forms are compiled in pieces: fenicsbeam.jit.pieces)
+    distinct = {labels(f).key for f in compiled}  # type: ignore[union-attr]
+    assert len(distinct) == len(compiled) <= len(handed) - 3
 
 
 def test_labels_hold_the_structure_not_the_names() -> None:
@@ -126,12 +128,17 @@ def _newton_matrix(solver: Solver, x) -> list[np.ndarray]:
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("kind", sorted(PROBLEMS))
-def test_a_twin_computes_what_its_own_module_does(kind: str, monkeypatch) -> None:
-    """A chain whose groups are twins (3D, and planar through the half-angle chain rule): the
-    residual and Newton matrix made with one module per pair of twins are those made with
-    every form's own module, to the last bit, at a state off the reference one."""
-    problem = PROBLEMS[kind](SCENES["hanging_chain"]())
+@pytest.mark.parametrize(
+    ("name", "kind"),
+    [("hanging_chain", "3d"), ("hanging_chain", "half-angle"), ("report_chain", "3d")],
+)
+def test_a_twin_computes_what_its_own_module_does(name: str, kind: str, monkeypatch) -> None:
+    """A chain whose groups are twins (3D, and planar through the half-angle chain rule), and
+    one whose groups' beams only are (the report chain: one group is its joint's parent,
+    the other its child; in 3D its forms are joined from pieces): the residual and Newton
+    matrix made with one module per pair of twins are those made with every form's own
+    module, to the last bit, at a state off the reference one."""
+    problem = PROBLEMS[kind](SCENES[name]())
     shared = Solver(problem)
     _without_labels(monkeypatch)
     own = Solver(problem)
@@ -169,3 +176,24 @@ def test_a_module_made_from_a_twin_serves_the_other(monkeypatch) -> None:
     assert np.array_equal(A.indptr, A_ref.indptr) and np.array_equal(A.indices, A_ref.indices)
     assert np.abs(A.data).max() > 0
     assert np.array_equal(A.data, A_ref.data)
+
+
+def test_a_form_is_joined_from_pieces_only_where_dolfinx_takes_it() -> None:
+    """A form of beams' and joints' integrals comes in two pieces, unless the joined form
+    would hold more coefficients than DOLFINx 0.11 indexes (int8), or has one kind only."""
+    import dolfinx.mesh
+
+    msh = dolfinx.mesh.create_interval(MPI.COMM_SELF, 2, [0.0, 1.0])
+    V = dolfinx.fem.functionspace(msh, ("Lagrange", 1))
+    v = ufl.TestFunction(V)
+
+    def form(count: int) -> ufl.Form:
+        fs = [dolfinx.fem.Function(V) for _ in range(count)]
+        beams = sum(f * v for f in fs) * ufl.dx(0)
+        joints = sum(f("+") * v("+") for f in fs) * ufl.dS(0)
+        return ufl.Form((beams + joints).integrals())
+
+    assert [len(p.integrals()) for p in fenicsbeam.jit.pieces(form(60))] == [1, 1]
+    assert len(fenicsbeam.jit.pieces(form(70))) == 1  # (140 coefficients joined)
+    beams_only = ufl.Form((dolfinx.fem.Function(V) * v * ufl.dx(0)).integrals())
+    assert fenicsbeam.jit.pieces(beams_only) == [beams_only]
