@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import sysconfig
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -147,25 +148,6 @@ static void fb_run(int k, double* restrict A, const double* restrict w,
   fb_apply(A, A4, w, &fb_rows[k], fb_rank[k] == 2 ? &fb_cols[k] : NULL);
 }
 
-/* A kernel that reads its coefficients and constants at offsets (a form made of several
-   modules' integrals, fenicsbeam.jit): slot k's kernel with w + fb_w[k], c + fb_c[k]. */
-static int fb_w[FB_SLOTS], fb_c[FB_SLOTS];
-
-void fb_set_shift(int k, uintptr_t kernel, int w, int c)
-{
-  fb_kernels[k] = (fb_kernel*)kernel;
-  fb_w[k] = w;
-  fb_c[k] = c;
-}
-
-#define FB_SHIFT(k)                                                                   \
-  static void fb_shift_##k(double* restrict A, const double* restrict w,             \
-                           const double* restrict c, const double* restrict x,       \
-                           const int* restrict e, const uint8_t* restrict p, void* d)\
-  {                                                                                  \
-    fb_kernels[k](A, w + fb_w[k], c + fb_c[k], x, e, p, d);                          \
-  }
-
 #define FB_WRAP(k)                                                                    \
   static void fb_wrap_##k(double* restrict A, const double* restrict w,              \
                           const double* restrict c, const double* restrict x,        \
@@ -180,15 +162,12 @@ _MAX_TENSOR, _MAX_ROWS = 4096, 128
 
 
 def _library_source() -> str:
-    wraps = "".join(f"FB_WRAP({k})\nFB_SHIFT({k})\n" for k in range(SLOTS))
+    wraps = "".join(f"FB_WRAP({k})\n" for k in range(SLOTS))
     table = ", ".join(f"fb_wrap_{k}" for k in range(SLOTS))
-    shifts = ", ".join(f"fb_shift_{k}" for k in range(SLOTS))
     return (
         _HELPERS + _SLOT_CODE.replace("SLOTS_", str(SLOTS)) + wraps
         + f"fb_kernel* const fb_wrappers[FB_SLOTS] = {{{table}}};\n"
         + "uintptr_t fb_wrapper(int k) { return (uintptr_t)fb_wrappers[k]; }\n"
-        + f"fb_kernel* const fb_shifts[FB_SLOTS] = {{{shifts}}};\n"
-        + "uintptr_t fb_shift(int k) { return (uintptr_t)fb_shifts[k]; }\n"
     )  # fmt: skip
 
 
@@ -207,10 +186,9 @@ def _layout(V: Any) -> tuple[int, int]:
     return V.dofmap.dof_layout.num_dofs, V.dofmap.bs
 
 
-def _build(comm: MPI.Comm, root: Path) -> Path:
-    """The wrappers' shared library (plain C, the same for every problem), built once."""
-    source = _library_source()
-    name = "fenicsbeam_nodal_" + hashlib.sha256(source.encode()).hexdigest()[:16]
+def _build(comm: MPI.Comm, root: Path, source: str, prefix: str) -> Path:
+    """A wrappers' shared library (plain C, the same for every problem), built once."""
+    name = prefix + hashlib.sha256(source.encode()).hexdigest()[:16]
     folder = root / hashlib.sha256(name.encode()).hexdigest()[:2]
     target = folder / f"{name}.so"
     error = ""
@@ -243,15 +221,25 @@ def _build(comm: MPI.Comm, root: Path) -> Path:
 
 
 class _Libraries:
-    """The loaded copies of the wrappers' library and their free slots (per process)."""
+    """The loaded copies of a wrappers' library and their free slots (per process).
 
-    def __init__(self) -> None:
+    ``source``: the library's C code, of ``slots`` wrappers; ``declare`` gives a loaded copy
+    its functions' types.
+    """
+
+    def __init__(
+        self, source: Callable[[], str], prefix: str, slots: int,
+        declare: Callable[[ctypes.CDLL], None],
+    ) -> None:  # fmt: skip
         self.loaded: list[ctypes.CDLL] = []
         self.free: list[tuple[int, int]] = []  # (library, slot)
+        self.source, self.prefix, self.slots, self.declare = source, prefix, slots, declare
 
     def acquire(self, count: int, comm: MPI.Comm, root: Path) -> list[tuple[ctypes.CDLL, int]]:
         """``count`` free slots (collective: every rank loads the same copies)."""
-        target = _build(comm, root) if not self.loaded or len(self.free) < count else None
+        target = None
+        if not self.loaded or len(self.free) < count:
+            target = _build(comm, root, self.source(), self.prefix)
         while len(self.free) < count:
             assert target is not None
             copy = target
@@ -259,19 +247,10 @@ class _Libraries:
                 copy = target.with_name(f"{target.stem}.{os.getpid()}.{len(self.loaded)}.so")
                 shutil.copyfile(target, copy)
             library = ctypes.CDLL(str(copy))
-            library.fb_wrapper.restype = ctypes.c_void_p
-            ints = ctypes.POINTER(ctypes.c_int)
-            library.fb_set.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints]
-            library.fb_shift.restype = ctypes.c_void_p
-            library.fb_set_shift.argtypes = [
-                ctypes.c_int,
-                ctypes.c_void_p,
-                ctypes.c_int,
-                ctypes.c_int,
-            ]
+            self.declare(library)
             if copy != target:
                 copy.unlink()  # (loaded: the file is no longer needed)
-            self.free += [(len(self.loaded), k) for k in range(SLOTS)]
+            self.free += [(len(self.loaded), k) for k in range(self.slots)]
             self.loaded.append(library)
         taken, self.free = self.free[:count], self.free[count:]
         return [(self.loaded[i], k) for i, k in taken]
@@ -280,7 +259,61 @@ class _Libraries:
         self.free += slots
 
 
-_LIBRARIES = _Libraries()
+def _declare_wrappers(library: ctypes.CDLL) -> None:
+    library.fb_wrapper.restype = ctypes.c_void_p
+    ints = ctypes.POINTER(ctypes.c_int)
+    library.fb_set.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints]
+
+
+_LIBRARIES = _Libraries(_library_source, "fenicsbeam_nodal_", SLOTS, _declare_wrappers)
+
+#: Shifted kernels per library: few are needed at once (the joints' kernels of a 3D chain's
+#: groups' forms), and 64 compile in 0.15 s where 256 took 0.6 s.
+SHIFT_SLOTS = 64
+
+_SHIFT_CODE = r"""
+#include <stdint.h>
+
+typedef void fb_kernel(double*, const double*, const double*, const double*, const int*,
+                       const uint8_t*, void*);
+
+/* Slot k calls its kernel with w + fb_w[k] and c + fb_c[k]: a kernel of a form made of
+   several modules' integrals, which reads its own module's data (fenicsbeam.jit). */
+static fb_kernel* fb_kernels[SLOTS_];
+static int fb_w[SLOTS_], fb_c[SLOTS_];
+
+void fb_set_shift(int k, uintptr_t kernel, int w, int c)
+{
+  fb_kernels[k] = (fb_kernel*)kernel;
+  fb_w[k] = w;
+  fb_c[k] = c;
+}
+
+#define FB_SHIFT(k)                                                                   \
+  static void fb_shift_##k(double* A, const double* w, const double* c, const double* x, \
+                           const int* e, const uint8_t* p, void* d)                   \
+  {                                                                                   \
+    fb_kernels[k](A, w + fb_w[k], c + fb_c[k], x, e, p, d);                           \
+  }
+"""
+
+
+def _shift_source() -> str:
+    shifts = "".join(f"FB_SHIFT({k})\n" for k in range(SHIFT_SLOTS))
+    table = ", ".join(f"fb_shift_{k}" for k in range(SHIFT_SLOTS))
+    return (
+        _SHIFT_CODE.replace("SLOTS_", str(SHIFT_SLOTS)) + shifts
+        + f"fb_kernel* const fb_shifts[{SHIFT_SLOTS}] = {{{table}}};\n"
+        + "uintptr_t fb_shift(int k) { return (uintptr_t)fb_shifts[k]; }\n"
+    )  # fmt: skip
+
+
+def _declare_shifts(library: ctypes.CDLL) -> None:
+    library.fb_shift.restype = ctypes.c_void_p
+    library.fb_set_shift.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+
+
+_SHIFTS = _Libraries(_shift_source, "fenicsbeam_shift_", SHIFT_SLOTS, _declare_shifts)
 
 
 def shifted_kernels(
@@ -293,9 +326,9 @@ def shifted_kernels(
     come from several modules, each module's data after the others' (:mod:`fenicsbeam.jit`).
     The wrappers' slots are freed with ``owner``, which must outlive the forms using them.
     """
-    slots = _LIBRARIES.acquire(len(kernels), comm, cache)
-    numbers = [(_LIBRARIES.loaded.index(lib), k) for lib, k in slots]
-    weakref.finalize(owner, _LIBRARIES.release, numbers)
+    slots = _SHIFTS.acquire(len(kernels), comm, cache)
+    numbers = [(_SHIFTS.loaded.index(lib), k) for lib, k in slots]
+    weakref.finalize(owner, _SHIFTS.release, numbers)
     pointers = []
     for (kernel, w, c), (library, k) in zip(kernels, slots, strict=True):
         library.fb_set_shift(k, kernel, w, c)
