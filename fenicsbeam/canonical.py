@@ -220,8 +220,8 @@ class _Graph:
     roots: list[int]
 
 
-def _graph(form: ufl.Form) -> _Graph:
-    """The graph of ``form``'s integrands (one walk, the nodes UFL's equality tells apart)."""
+def _graph(integrands: list[Any]) -> _Graph:
+    """The graph of ``integrands`` (one walk, the nodes UFL's equality tells apart)."""
     place: dict[Any, int] = {}
     graph = _Graph([], [], {}, [])
 
@@ -243,7 +243,7 @@ def _graph(form: ufl.Form) -> _Graph:
             graph.terminals[k] = e
         return k
 
-    graph.roots = [visit(itg.integrand()) for itg in form.integrals()]
+    graph.roots = [visit(e) for e in integrands]
     return graph
 
 
@@ -322,8 +322,13 @@ def _labels(form: ufl.Form) -> Labels | None:
     ids = [itg.subdomain_id() for itg in integrals]
     if any(not isinstance(i, int) or isinstance(i, bool) for i in ids):
         return None
+    kinds = [itg.integral_type() for itg in integrals]
+    metadata = [repr(canonicalize_metadata(itg.metadata())) for itg in integrals]
+    one_id = len(set(kinds)) == len(set(zip(kinds, ids, strict=True)))
+    if one_id and len(set(zip(kinds, metadata, strict=True))) == len(integrals):
+        return _labels_in_order(form, kinds, ids, metadata)
     try:
-        graph = _graph(form)
+        graph = _graph([itg.integrand() for itg in integrals])
         anonymous = {
             k: _anonymous(t) for k, t in graph.terminals.items() if not isinstance(t, MultiIndex)
         }
@@ -336,8 +341,6 @@ def _labels(form: ufl.Form) -> Labels | None:
     # what structure_key stores on the form (UFL's analysis: its constants, arguments, ...)
     if _store_analysis(form, list(graph.terminals.values())) is None:
         return None
-    kinds = [itg.integral_type() for itg in integrals]
-    metadata = [repr(canonicalize_metadata(itg.metadata())) for itg in integrals]
     # each type's subdomain ids, by the shapes of the integrals they hold (then by id)
     held: dict[tuple[str, int], list[tuple[int, str]]] = {}
     for kind, i, root, meta in zip(kinds, ids, graph.roots, metadata, strict=True):
@@ -380,6 +383,60 @@ def _labels(form: ufl.Form) -> Labels | None:
     description.update(marshal.dumps(data, 2))
     key = description.hexdigest()
     met = list(numbers)  # (in the order numbered: each class's numbers increase)
+    coefficients = tuple(c for c in met if isinstance(c, Coefficient))
+    constants = tuple(c for c in met if isinstance(c, Constant))
+    return Labels(key, coefficients, constants, subdomains, dict(numbers))
+
+
+def _labels_in_order(
+    form: ufl.Form, kinds: list[str], ids: list[int], metadata: list[str]
+) -> Labels | None:
+    """:func:`labels` of a form whose integrals' order needs no shapes.
+
+    One subdomain id per integral type and one integral per type and quadrature: the order
+    is (type, quadrature), and the graph walked in that order is the description (a beam
+    piece of a 3D chain's form, :func:`fenicsbeam.jit.pieces`).
+    """
+    integrals = form.integrals()
+    subdomains = {(kind, i): 0 for kind, i in zip(kinds, ids, strict=True)}
+    order = sorted(range(len(integrals)), key=lambda j: (kinds[j], metadata[j]))
+    try:
+        graph = _graph([integrals[j].integrand() for j in order])
+    except (RecursionError, _Unhandled):
+        return None
+    if _store_analysis(form, list(graph.terminals.values())) is None:
+        return None
+    numbers = _FirstMet()
+    heads = []
+    for j in order:
+        itg = integrals[j]
+        heads.append(
+            (
+                itg.ufl_domain()._ufl_signature_data_(numbers), kinds[j],
+                tuple(
+                    (d._ufl_signature_data_(numbers), it)
+                    for d, it in itg.extra_domain_integral_type_map().items()
+                ),
+                metadata[j],
+            )
+        )  # fmt: skip
+    indices: dict[Any, int] = {}
+    data = []
+    for k in sorted(graph.terminals):  # (in the order met)
+        t = graph.terminals[k]
+        if isinstance(t, MultiIndex):
+            data.append(repr(compute_multiindex_hashdata(t, indices)))
+        elif isinstance(t, _DATA):
+            data.append(repr(t._ufl_signature_data_(numbers)))
+        else:
+            return None
+    # (marshal, format 2 without references: the integers as bytes, 15 times faster than
+    # their repr)
+    description = marshal.dumps(
+        ("in order", repr(heads), graph.codes, graph.operands, graph.roots, data), 2
+    )
+    key = hashlib.blake2b(description, digest_size=32).hexdigest()
+    met = list(numbers)
     coefficients = tuple(c for c in met if isinstance(c, Coefficient))
     constants = tuple(c for c in met if isinstance(c, Constant))
     return Labels(key, coefficients, constants, subdomains, dict(numbers))
