@@ -211,7 +211,7 @@ class _Graph:
     """A form's expressions as one graph of distinct nodes (by UFL's equality), in post-order.
 
     Node ``k``: its type code (-1 for a terminal), its operands' nodes; the terminals by node;
-    each integral's root node, in UFL's order of the integrals.
+    each integrand's root node, in the order the integrands were given.
     """
 
     codes: list[int]

@@ -64,6 +64,7 @@ __all__ = [
     "generators",
     "leaves",
     "no_dispatch_cache",
+    "pieces",
 ]
 
 
