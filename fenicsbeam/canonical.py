@@ -38,19 +38,11 @@ from dolfinx.fem import IntegralType
 from dolfinx.fem.forms import _ufl_to_dolfinx_domain, get_integration_domains
 from ufl.algorithms.domain_analysis import canonicalize_metadata
 from ufl.algorithms.signature import compute_multiindex_hashdata
-from ufl.classes import (
-    Argument,
-    Coefficient,
-    Constant,
-    ConstantValue,
-    GeometricQuantity,
-    Label,
-    MultiIndex,
-)
+from ufl.classes import Coefficient, Constant, MultiIndex
 from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
-from .signature import _store_analysis, fast
+from .signature import _DATA, _store_analysis, fast
 
 __all__ = [
     "Binding",
@@ -63,9 +55,6 @@ __all__ = [
     "labels",
     "stored",
 ]
-
-#: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
-_DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
 
 #: Where a form stores its :class:`Labels` (``Form._cache``).
 _CACHE_KEY = "fenicsbeam.canonical.labels"
