@@ -530,12 +530,11 @@ def _compile_forked(
 def compile_parts(comm: MPI.Comm, parts: list[list[ufl.Form]], jit: dict[str, Any]) -> list[Any]:
     """Each part (a list of UFL forms) as one module: per part, (ufcx forms, module, numberings).
 
-    (The numberings: :func:`_module_names`.)
-    Collective on ``comm``. With every module in the cache, each rank loads them at once;
-    else rank 0 compiles, the others then load from the cache (DOLFINx's way: its look-up
-    alone, UFL's signatures, once took rank 0 as long as the rest of a chain's set-up,
-    while the others waited). Forked code generation: :func:`generators`, read first (its
-    error, on every rank, before any collective call).
+    The numberings are :func:`_module_names`'. Collective on ``comm``. With every module in
+    the cache, each rank loads them at once; else rank 0 compiles, the others then load
+    from the cache (DOLFINx's way: its look-up alone, UFL's signatures, once took rank 0 as
+    long as the rest of a chain's set-up, while the others waited). Forked code generation:
+    :func:`generators`, read first (its error, on every rank, before any collective call).
     """
     forks = generators()
     if comm.size > 1:
@@ -766,7 +765,7 @@ def _joined_form(split: Split, entity_maps: list[Any], cache: Path) -> dolfinx.f
 class _Keep:
     """What a joined form's kernels live in: its pieces' modules and wrappers' slots."""
 
-    def __init__(self, modules: list[Any]):
+    def __init__(self, modules: list[Any]) -> None:
         self.modules = modules
 
 
