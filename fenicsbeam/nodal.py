@@ -14,6 +14,10 @@ coefficients and packed in every integral. DOLFINx then assembles :math:`x`'s re
 Newton matrix directly (block-sparse with 3 x 3 node blocks, Dirichlet conditions on
 :math:`x`), at the cost of the :math:`y` kernels; only the diagonal term :math:`D` is
 assembled apart (a vector in :math:`y`).
+
+The same slot handling serves a second, simpler library: :func:`shifted_kernels`, kernels
+that read their data at offsets, for a 3D form joined from pieces compiled apart
+(:func:`fenicsbeam.jit.pieces`).
 """
 
 from __future__ import annotations
