@@ -295,13 +295,18 @@ def _module_names(
     """A part's module name, its forms' names and numberings, and its folder of the cache.
 
     Looked up first in the cache's index of keys (:func:`_index_entry`), which spares the
-    forms' signatures; found by the signatures, and entered in the index, else. A form's
+    forms' signatures; found by the signatures, and entered in the index, where the entry
+    is missing or names a module no longer in the cache. A form's
     numbering (:class:`.canonical.Numbering`, ``None`` for a form without labels) is how the
     module's own form numbered its data: the module may have been made from another form
     equal to this one up to the names of its data.
     """
     entry = _index_entry(part, options, jit)
     found = _read_index(entry, len(part)) if entry is not None else None
+    if found is not None and not (_folder(jit, found[0]) / f"{found[0]}.c.cached").exists():
+        # (its module is gone: compiled here again, it would be this part's forms' own,
+        # whose numbering may not be the entry's, made from a twin)
+        found = None
     if found is not None:
         name, names, numberings = found
     else:
@@ -310,9 +315,15 @@ def _module_names(
         numberings = [_numbering(f) for f in part]
         if entry is not None:
             _write_index(entry, name, names, numberings)
-    # 256 folders by module: one folder of thousands costs milliseconds per look-up
-    cache_dir = Path(jit["cache_dir"]) / hashlib.sha256(name.encode()).hexdigest()[:2]
-    return name, names, numberings, cache_dir
+    return name, names, numberings, _folder(jit, name)
+
+
+def _folder(jit: dict[str, Any], name: str) -> Path:
+    """A module's folder of the cache.
+
+    256 folders by module: one folder of thousands costs milliseconds per look-up.
+    """
+    return Path(jit["cache_dir"]) / hashlib.sha256(name.encode()).hexdigest()[:2]
 
 
 def _numbering(form: ufl.Form) -> Numbering | None:

@@ -197,3 +197,29 @@ def test_a_form_is_joined_from_pieces_only_where_dolfinx_takes_it() -> None:
     assert len(fenicsbeam.jit.pieces(form(70))) == 1  # (140 coefficients joined)
     beams_only = ufl.Form((dolfinx.fem.Function(V) * v * ufl.dx(0)).integrals())
     assert fenicsbeam.jit.pieces(beams_only) == [beams_only]
+
+
+def test_an_entry_whose_module_is_gone_is_not_trusted(monkeypatch, tmp_path) -> None:
+    """The index names a module made from a twin, and the module has been deleted: the
+    other twin is compiled as its own module, with its own numbering (compiled under the
+    entry's name, it would take the twin's numbering), and assembles as its own."""
+    monkeypatch.setenv("FENICSBEAM_CACHE_DIR", str(tmp_path))
+    problem = PROBLEMS["3d"](SCENES["odd_joints"]())
+    forms = _forms(problem)
+    first, twin = forms["J10"], forms["J01"]
+    jit, maps, comm = jit_options(), problem.entity_maps, MPI.COMM_WORLD
+    assert jit["cache_dir"] == str(tmp_path)
+    fenicsbeam.jit.compiled_forms([[first]], jit, comm)
+    for f in tmp_path.glob("*/libffcx_forms_*"):  # (the cache emptied, the index kept)
+        f.unlink()
+    (made,) = fenicsbeam.jit.forms([twin], [[twin]], jit, maps, comm)
+    _without_labels(monkeypatch)
+    ((own_ufcx,), own_module, _) = fenicsbeam.jit.compile_parts(comm, [[twin]], jit)[0]
+    monkeypatch.setattr(dolfinx.jit, "ffcx_jit", lambda *a, **k: (own_ufcx, own_module, None))
+    reference = dolfinx.fem.form(twin, entity_maps=maps)
+    monkeypatch.undo()
+    A, A_ref = (dolfinx.fem.assemble_matrix(a) for a in (made, reference))
+    A.scatter_reverse()
+    A_ref.scatter_reverse()
+    assert np.abs(A_ref.data).max() > 0
+    assert np.array_equal(A.data, A_ref.data)
