@@ -793,7 +793,8 @@ def forms(
     compiled = dict(compiled or {})
     if parts:
         compiled.update(compiled_forms(parts, jit, comm))
-    cache = Path(_options(jit)[1]["cache_dir"])
+    # (the JIT's folder, where the shift wrappers' library is; _options costs 0.15 ms)
+    cache = Path(jit["cache_dir"] if "cache_dir" in jit else _options(jit)[1]["cache_dir"])
 
     def create(f: Any) -> Any:
         if isinstance(f, list | tuple):
