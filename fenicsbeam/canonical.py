@@ -351,14 +351,7 @@ def _labels(form: ufl.Form) -> Labels | None:
     description = hashlib.blake2b(digest_size=32)
     for j in order:
         itg = integrals[j]
-        head = (
-            itg.ufl_domain()._ufl_signature_data_(numbers), kinds[j],
-            tuple(
-                (d._ufl_signature_data_(numbers), it)
-                for d, it in itg.extra_domain_integral_type_map().items()
-            ),
-            subdomains[(kinds[j], ids[j])], metadata[j],
-        )  # fmt: skip
+        head = _head(itg, numbers, subdomains[(kinds[j], ids[j])], metadata[j])
         items, named = walks[graph.roots[j]]
         refs = []
         for k in named:
@@ -375,6 +368,15 @@ def _labels(form: ufl.Form) -> Labels | None:
     coefficients = tuple(c for c in met if isinstance(c, Coefficient))
     constants = tuple(c for c in met if isinstance(c, Constant))
     return Labels(key, coefficients, constants, subdomains, dict(numbers))
+
+
+def _head(itg: ufl.Integral, numbers: _FirstMet, *rest: Any) -> tuple[Any, ...]:
+    """An integral's data but its expression: its meshes (numbered as met), type, ``rest``."""
+    extra = tuple(
+        (d._ufl_signature_data_(numbers), it)
+        for d, it in itg.extra_domain_integral_type_map().items()
+    )
+    return (itg.ufl_domain()._ufl_signature_data_(numbers), itg.integral_type(), extra, *rest)
 
 
 def _labels_in_order(
@@ -399,16 +401,7 @@ def _labels_in_order(
     heads = []
     for j in order:
         itg = integrals[j]
-        heads.append(
-            (
-                itg.ufl_domain()._ufl_signature_data_(numbers), kinds[j],
-                tuple(
-                    (d._ufl_signature_data_(numbers), it)
-                    for d, it in itg.extra_domain_integral_type_map().items()
-                ),
-                metadata[j],
-            )
-        )  # fmt: skip
+        heads.append(_head(itg, numbers, metadata[j]))
     indices: dict[Any, int] = {}
     data = []
     for k in sorted(graph.terminals):  # (in the order met)
