@@ -633,8 +633,8 @@ def compiled_forms(
     With ``twins``, forms equal up to the names of their data (the same
     :func:`.canonical.labels` key) are compiled once, as the first of them, in its part; a
     part left with none is not compiled. Without, no labels are made (a problem of one group
-    has no twins: its forms are keyed by their structure keys, which took Lee's frame's 12
-    forms 27 ms against the labels' 32-33 ms). With
+    has no twins: its forms are keyed by their structure keys; ``bench_setup.py``'s keys
+    phase of Lee's frame took 28 ms with those, 36-37 ms with labels). With
     ``split`` too, each form is compiled in :func:`pieces` (a :class:`.canonical.Split`),
     so that two groups' beams' integrals are twins where their joints differ.
     """
