@@ -42,7 +42,7 @@ from ufl.classes import Coefficient, Constant, MultiIndex
 from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
-from .signature import _DATA, _store_analysis, fast
+from .signature import _DATA, Nodes, _Graph, _store_analysis, _Unhandled, fast
 
 __all__ = [
     "Binding",
@@ -58,10 +58,6 @@ __all__ = [
 
 #: Where a form stores its :class:`Labels` (``Form._cache``).
 _CACHE_KEY = "fenicsbeam.canonical.labels"
-
-
-class _Unhandled(Exception):
-    """A node :func:`labels` does not describe (base form operators, unknown terminals)."""
 
 
 class _Anonymous(dict[Any, int]):
@@ -195,41 +191,35 @@ class Split(NamedTuple):
     pieces: list[tuple[ufl.Form, Compiled]]
 
 
-@dataclass
-class _Graph:
-    """A form's expressions as one graph of distinct nodes (by UFL's equality), in post-order.
-
-    Node ``k``: its type code (-1 for a terminal), its operands' nodes; the terminals by node;
-    each integrand's root node, in the order the integrands were given.
-    """
-
-    codes: list[int]
-    operands: list[tuple[int, ...]]
-    terminals: dict[int, Any]
-    roots: list[int]
-
-
-def _graph(integrands: list[Any]) -> _Graph:
+def _graph(integrands: list[Any], nodes: Nodes | None = None) -> _Graph:
     """The graph of ``integrands`` (one walk, the nodes UFL's equality tells apart)."""
-    place: dict[Any, int] = {}
+    if nodes is not None:
+        return nodes.graph(integrands)
+    met: dict[int, int] = {}  # a node's place by its id (the integrands keep their nodes alive)
+    place: dict[Any, int] = {}  # a terminal's by UFL's equality, an operator's by its operands
     graph = _Graph([], [], {}, [])
 
     def visit(e: Any) -> int:
-        k = place.get(e)
+        k = met.get(id(e))
         if k is not None:
             return k
-        children: tuple[int, ...] = ()
         if e._ufl_is_terminal_:
-            code = -1
+            k = place.get(e)
+            if k is None:
+                k = place[e] = len(graph.codes)
+                graph.codes.append(-1)
+                graph.operands.append(())
+                graph.terminals[k] = e
         elif isinstance(e, BaseFormOperator):
             raise _Unhandled
         else:
             code, children = e._ufl_typecode_, tuple([visit(op) for op in e.ufl_operands])
-        k = place[e] = len(graph.codes)
-        graph.codes.append(code)
-        graph.operands.append(children)
-        if code == -1:
-            graph.terminals[k] = e
+            k = place.get((code, children))
+            if k is None:
+                k = place[code, children] = len(graph.codes)
+                graph.codes.append(code)
+                graph.operands.append(children)
+        met[id(e)] = k
         return k
 
     graph.roots = [visit(e) for e in integrands]
@@ -280,7 +270,7 @@ def _integrand(
     return items, named
 
 
-def labels(form: ufl.Form) -> Labels | None:
+def labels(form: ufl.Form, nodes: Nodes | None = None) -> Labels | None:
     """The description of ``form`` without the names of its data (module docstring).
 
     The integrals are walked in the order of (integral type, canonical subdomain id, the
@@ -295,7 +285,7 @@ def labels(form: ufl.Form) -> Labels | None:
     cached = form._cache.get(_CACHE_KEY, False)
     if cached is not False:
         return cached  # type: ignore[no-any-return]
-    found = _labels(form) if fast() else None
+    found = _labels(form, nodes) if fast() else None
     form._cache[_CACHE_KEY] = found
     return found
 
@@ -306,7 +296,7 @@ def stored(form: ufl.Form) -> Labels | None:
     return found if isinstance(found, Labels) else None
 
 
-def _labels(form: ufl.Form) -> Labels | None:
+def _labels(form: ufl.Form, nodes: Nodes | None) -> Labels | None:
     integrals = form.integrals()
     ids = [itg.subdomain_id() for itg in integrals]
     if any(not isinstance(i, int) or isinstance(i, bool) for i in ids):
@@ -315,9 +305,9 @@ def _labels(form: ufl.Form) -> Labels | None:
     metadata = [repr(canonicalize_metadata(itg.metadata())) for itg in integrals]
     one_id = len(set(kinds)) == len(set(zip(kinds, ids, strict=True)))
     if one_id and len(set(zip(kinds, metadata, strict=True))) == len(integrals):
-        return _labels_in_order(form, kinds, ids, metadata)
+        return _labels_in_order(form, kinds, ids, metadata, nodes)
     try:
-        graph = _graph([itg.integrand() for itg in integrals])
+        graph = _graph([itg.integrand() for itg in integrals], nodes)
         anonymous = {
             k: _anonymous(t) for k, t in graph.terminals.items() if not isinstance(t, MultiIndex)
         }
@@ -380,7 +370,7 @@ def _head(itg: ufl.Integral, numbers: _FirstMet, *rest: Any) -> tuple[Any, ...]:
 
 
 def _labels_in_order(
-    form: ufl.Form, kinds: list[str], ids: list[int], metadata: list[str]
+    form: ufl.Form, kinds: list[str], ids: list[int], metadata: list[str], nodes: Nodes | None
 ) -> Labels | None:
     """:func:`labels` of a form whose integrals' order needs no shapes.
 
@@ -392,7 +382,7 @@ def _labels_in_order(
     subdomains = {(kind, i): 0 for kind, i in zip(kinds, ids, strict=True)}
     order = sorted(range(len(integrals)), key=lambda j: (kinds[j], metadata[j]))
     try:
-        graph = _graph([integrals[j].integrand() for j in order])
+        graph = _graph([integrals[j].integrand() for j in order], nodes)
     except (RecursionError, _Unhandled):
         return None
     if _store_analysis(form, list(graph.terminals.values())) is None:

@@ -54,7 +54,7 @@ from dolfinx.fem import IntegralType
 
 from . import nodal
 from .canonical import Compiled, Numbering, Split, bind, integration_domains, labels, stored
-from .signature import make_form, sign, structure_key
+from .signature import Nodes, make_form, sign, structure_key
 
 __all__ = [
     "compile_parts",
@@ -354,7 +354,7 @@ def _index_entry(part: list[ufl.Form], options: dict[str, Any], jit: dict[str, A
         return None
     text = ";".join(
         [
-            "index 2", *map(str, keys), ffcx_jit._compute_option_signature(options),
+            "index 3", *map(str, keys), ffcx_jit._compute_option_signature(options),
             ffcx_jit._compilation_signature(jit["cffi_extra_compile_args"], jit["cffi_debug"]),
             str(ffcx.__version__), ffcx.codegeneration.get_signature(), str(ufl.__version__),
         ]
@@ -604,7 +604,7 @@ _APART = ("interior_facet",)
 _MOST_COEFFICIENTS = 127
 
 
-def pieces(form: ufl.Form) -> list[ufl.Form]:
+def pieces(form: ufl.Form, nodes: Nodes | None = None) -> list[ufl.Form]:
     """A form in pieces: its beams' integrals (cells, ends), then its joints' (interior facets).
 
     ``[form]`` where it has only one kind, a subdomain id that is not a number, a piece
@@ -617,7 +617,7 @@ def pieces(form: ufl.Form) -> list[ufl.Form]:
     if not beams or not joints or not all(type(i) is int for i in ids):
         return [form]
     split = [make_form(beams), make_form(joints)]
-    if any(labels(p) is None for p in split):  # (labels also list the coefficients)
+    if any(labels(p, nodes) is None for p in split):  # (labels also list the coefficients)
         return [form]
     if sum(len(p.coefficients()) for p in split) > _MOST_COEFFICIENTS:
         return [form]
@@ -639,9 +639,11 @@ def compiled_forms(
     so that two groups' beams' integrals are twins where their joints differ.
     """
     split_into: dict[int, list[ufl.Form]] = {}
+    nodes = Nodes()  # (the forms' shared nodes walked once)
     if twins and split:
         parts = [
-            [p for f in part for p in split_into.setdefault(id(f), pieces(f))] for part in parts
+            [p for f in part for p in split_into.setdefault(id(f), pieces(f, nodes))]
+            for part in parts
         ]
     first: dict[str, ufl.Form] = {}
     copies: list[tuple[ufl.Form, ufl.Form]] = []  # (form, its twin compiled for it)
@@ -649,7 +651,9 @@ def compiled_forms(
     for part in parts:
         kept = []
         for form in part:
-            found = labels(form) if twins else None
+            found = labels(form, nodes) if twins else None
+            if not twins:
+                structure_key(form, nodes)  # (the index's key, kept on the form)
             if found is None:
                 kept.append(form)
             elif found.key in first:

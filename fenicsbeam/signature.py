@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import marshal
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +61,7 @@ from ufl.coefficient import BaseCoefficient
 from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
-__all__ = ["LazyForm", "fast", "integrate", "make_form", "sign", "structure_key"]
+__all__ = ["LazyForm", "Nodes", "fast", "integrate", "make_form", "sign", "structure_key"]
 
 #: Terminals whose signature data is their own ``_ufl_signature_data_`` (UFL's list).
 _DATA = (ConstantValue, Coefficient, Constant, Argument, GeometricQuantity, Label)
@@ -206,7 +208,92 @@ def sign(form: Any) -> None:
     form._signature = hashlib.sha512(str(hashdata).encode("utf-8")).hexdigest()
 
 
-def structure_key(form: Any) -> str | None:
+@dataclass
+class _Graph:
+    """A form's expressions as one graph of distinct nodes (by UFL's equality), in post-order.
+
+    Node ``k``: its type code (-1 for a terminal), its operands' nodes; the terminals by node;
+    each integrand's root node, in the order the integrands were given.
+    """
+
+    codes: list[int]
+    operands: list[tuple[int, ...]]
+    terminals: dict[int, Any]
+    roots: list[int]
+
+
+class Nodes:
+    """The distinct nodes of many forms' expressions (by UFL's equality), each walked once.
+
+    A problem's forms share most of their nodes: a Newton block holds its residual's
+    expression under the derivative, a chain's blocks hold their groups' energies. Lee's
+    frame's 16 graphs of labels hold 6655 nodes, 1067 of them distinct. With one ``Nodes``
+    for them all, :func:`labels` walks UFL's objects once per distinct node and each form's
+    graph as integers. It keeps the integrands it walked, so their ids stay theirs while it
+    lives.
+    """
+
+    def __init__(self) -> None:
+        self._met: dict[int, int] = {}  # a node's number by its id
+        #: a terminal's number by UFL's equality, an operator's by its type and operands
+        self._place: dict[Any, int] = {}
+        self._codes: list[int] = []
+        self._operands: list[tuple[int, ...]] = []
+        self._terminals: dict[int, Any] = {}
+        self._anonymous: dict[int, int] = {}
+        self._kept: list[Any] = []
+
+    def _visit(self, e: Any) -> int:
+        k = self._met.get(id(e))
+        if k is not None:
+            return k
+        if e._ufl_is_terminal_:
+            k = self._place.get(e)
+            if k is None:
+                k = self._place[e] = len(self._codes)
+                self._codes.append(-1)
+                self._operands.append(())
+                self._terminals[k] = e
+        elif isinstance(e, BaseFormOperator):
+            raise _Unhandled
+        else:
+            code, children = e._ufl_typecode_, tuple([self._visit(op) for op in e.ufl_operands])
+            k = self._place.get((code, children))
+            if k is None:
+                k = self._place[code, children] = len(self._codes)
+                self._codes.append(code)
+                self._operands.append(children)
+        self._met[id(e)] = k
+        return k
+
+    def graph(self, integrands: list[Any]) -> _Graph:
+        """The graph of ``integrands``, numbered as a walk of them alone numbers it.
+
+        Their distinct nodes in post-order (:func:`.canonical._graph`).
+        """
+        shared = [self._visit(e) for e in integrands]
+        self._kept.extend(integrands)
+        codes, operands, terminals = self._codes, self._operands, self._terminals
+        local: dict[int, int] = {}
+        graph = _Graph([], [], {}, [])
+
+        def walk(g: int) -> int:
+            k = local.get(g)
+            if k is not None:
+                return k
+            children = tuple([walk(c) for c in operands[g]])
+            k = local[g] = len(graph.codes)
+            graph.codes.append(codes[g])
+            graph.operands.append(children)
+            if codes[g] == -1:
+                graph.terminals[k] = terminals[g]
+            return k
+
+        graph.roots = [walk(g) for g in shared]
+        return graph
+
+
+def structure_key(form: Any, nodes: Nodes | None = None) -> str | None:
     """A digest of what UFL's signature of ``form`` is made of, without UFL's hashing.
 
     One walk of the integrands lists their distinct nodes in post-order, each as its type
@@ -221,54 +308,58 @@ def structure_key(form: Any) -> str | None:
     expression shares its nodes (which UFL's caches of small objects, and the garbage
     collector, decide). Two forms with the same key have the same signature. The walk
     stores on the form what :func:`sign` would (constants, arguments, coefficients,
-    terminal numbering). ``None`` where :func:`sign` would do nothing, or the expression is
-    deeper than Python's recursion.
+    terminal numbering), and the key. With ``nodes``, the forms it walks share UFL's nodes
+    walked once (:class:`Nodes`). ``None`` where :func:`sign` would do nothing, or the
+    expression is deeper than Python's recursion.
     """
+    found = form._cache.get(_KEY, False)
+    if found is False:
+        found = form._cache[_KEY] = _structure_key(form, nodes)
+    return found  # type: ignore[no-any-return]
+
+
+#: Where a form stores its :func:`structure_key` (``Form._cache``).
+_KEY = "fenicsbeam.signature.structure_key"
+
+
+def _structure_key(form: Any, nodes: Nodes | None) -> str | None:
     if not fast():
         return None
-    place: dict[Any, int] = {}  # (by UFL's equality, as its hashes are cached)
-    lines: list[str] = []  # a node's line at its place; a terminal's filled in below
-    terminals: list[Any] = []
-
-    def visit(e: Any) -> int:
-        k = place.get(e)
-        if k is not None:
-            return k
-        if e._ufl_is_terminal_:
-            terminals.append(e)
-            lines.append("")
-        elif isinstance(e, BaseFormOperator):
-            raise _Unhandled
-        else:
-            ops = ",".join([str(visit(op)) for op in e.ufl_operands])
-            lines.append(f"n{e._ufl_typecode_}:{ops}")
-        k = place[e] = len(place)
-        return k
-
     try:
-        roots = [visit(itg.integrand()) for itg in form.integrals()]
+        graph = (Nodes() if nodes is None else nodes).graph(
+            [itg.integrand() for itg in form.integrals()]
+        )
     except (RecursionError, _Unhandled):
         return None
+    terminals = list(graph.terminals.values())  # (in the order met)
     renumbering = _store_analysis(form, terminals)
     if renumbering is None:
         return None
-    sha = hashlib.sha512
+    data = []
     indices: dict[Any, int] = {}
     for e in terminals:  # (in the order met: the free indices numbered so)
         if isinstance(e, MultiIndex):
-            data = compute_multiindex_hashdata(e, indices)
+            data.append(repr(compute_multiindex_hashdata(e, indices)))
         elif isinstance(e, _DATA):
-            data = e._ufl_signature_data_(renumbering)
+            data.append(repr(e._ufl_signature_data_(renumbering)))
         else:  # (UFL raises on it)
             return None
-        lines[place[e]] = "t" + sha(str([data]).encode("utf-8")).hexdigest()
-    lines.append(repr(roots))
-    lines.append(repr(_integral_data(form, renumbering)))
-    return hashlib.blake2b("\n".join(lines).encode("utf-8"), digest_size=32).hexdigest()
+    # (marshal, format 2 without references: the graph's integers as bytes)
+    description = marshal.dumps(
+        (
+            graph.codes, graph.operands, graph.roots, data,
+            repr(_integral_data(form, renumbering)),
+        ),
+        2,
+    )  # fmt: skip
+    return hashlib.blake2b(description, digest_size=32).hexdigest()
 
 
 class _Unhandled(Exception):
-    """A node :func:`structure_key` does not handle (base form operators)."""
+    """A node that :func:`structure_key` and :func:`.canonical.labels` do not describe.
+
+    Base form operators, unknown terminals.
+    """
 
 
 def _analyse(form: Any) -> tuple[dict[Any, bytes], list[tuple[Any, ...]]] | None:

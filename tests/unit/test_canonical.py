@@ -18,7 +18,7 @@ from test_planar import SCENES  # noqa: E402
 
 import fenicsbeam  # noqa: E402
 import fenicsbeam.jit  # noqa: E402
-from fenicsbeam.canonical import Numbering, labels  # noqa: E402
+from fenicsbeam.canonical import Nodes, Numbering, _labels, labels  # noqa: E402
 from fenicsbeam.solver import Solver, discretise, jit_options  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[2] / "meshes"
@@ -61,6 +61,25 @@ def test_a_chain_s_two_groups_are_twins(name: str, monkeypatch) -> None:
     # (in 3D, forms are compiled in pieces: fenicsbeam.jit.pieces)
     distinct = {labels(f).key for f in compiled}  # type: ignore[union-attr]
     assert len(distinct) == len(compiled) <= len(handed) - 3
+
+
+@pytest.mark.parametrize("name", ["lee_frame", "report_chain", "three_link_arm"])
+def test_labels_of_shared_nodes_are_each_form_s_own(name: str) -> None:
+    """Labels made with one :class:`Nodes` for all of a set-up's forms and their pieces (as
+    the JIT makes them) are those each form makes alone: key, data in order, subdomains."""
+    forms = list(_forms(discretise(fenicsbeam.load_scene(MESHES / f"{name}.toml"))).values())
+    forms += [p for f in forms for p in fenicsbeam.jit.pieces(f)]  # (labels cached on each)
+    nodes = Nodes()
+    shared = [_labels(f, nodes) for f in forms]
+    alone = [_labels(f, None) for f in forms]
+    assert all(a is not None for a in alone)
+    assert len({a.key for a in alone}) > 3  # type: ignore[union-attr]
+    for a, b in zip(alone, shared, strict=True):
+        assert b is not None and a is not None
+        assert (a.key, a.coefficients, a.constants, a.subdomains) == (
+            b.key, b.coefficients, b.constants, b.subdomains,
+        )  # fmt: skip
+        assert list(a.numbers.items()) == list(b.numbers.items())
 
 
 def test_labels_hold_the_structure_not_the_names() -> None:
@@ -107,7 +126,7 @@ def test_a_numbering_is_read_back() -> None:
 
 def _without_labels(monkeypatch) -> None:
     """The JIT as without fenicsbeam.canonical: every form its own module."""
-    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form, nodes=None: None)
     monkeypatch.setattr(fenicsbeam.jit, "stored", lambda form: None)
 
 

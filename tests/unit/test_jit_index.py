@@ -121,18 +121,21 @@ def test_no_key_for_an_expression_deeper_than_recursion(monkeypatch) -> None:
     part = _parts(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)[0]
     fresh = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
     assert all(structure_key(f) is not None for f in fresh)  # (UFL hashes cached from here)
-    copies = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
+    # (new forms of the same integrals: a form keeps its key and labels once made)
+    copies, others = (
+        [fenicsbeam.signature.make_form(list(f.integrals())) for f in part] for _ in "ab"
+    )
     limit = sys.getrecursionlimit()
     try:
         sys.setrecursionlimit(60)
-        keys = [structure_key(f) for f in fresh]
+        keys = [structure_key(f) for f in others]
         found = [labels(f) for f in copies]
     finally:
         sys.setrecursionlimit(limit)
     assert keys == found == [None] * len(fresh)
     options, jit = fenicsbeam.jit._options(jit_options())
-    monkeypatch.setattr(fenicsbeam.jit, "structure_key", lambda form: None)
-    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form: None)
+    monkeypatch.setattr(fenicsbeam.jit, "structure_key", lambda form, nodes=None: None)
+    monkeypatch.setattr(fenicsbeam.jit, "labels", lambda form, nodes=None: None)
     assert fenicsbeam.jit._index_entry(fresh, options, jit) is None
     name, names, *_ = fenicsbeam.jit._module_names(fresh, options, jit)
     assert (name, names) == _by_signature(part)
