@@ -251,20 +251,20 @@ def _integrand(
     named: list[int] = []
     indices: dict[Any, int] = {}
 
-    def walk(k: int) -> int:
-        found = place.get(k)
-        if found is not None:
-            return found
-        if codes[k] != -1:
-            item: tuple[int, Any] = (codes[k], tuple([walk(c) for c in operands[k]]))
+    def walk(k: int) -> int:  # (k not yet placed; an operand placed is not walked again)
+        code = codes[k]
+        if code != -1:
+            item: tuple[int, Any] = (
+                code, tuple([place[c] if c in place else walk(c) for c in operands[k]])
+            )  # fmt: skip
         elif isinstance(terminals[k], MultiIndex):
             item = (-1, compute_multiindex_hashdata(terminals[k], indices))
         else:
             item = (-2, anonymous[k])
             named.append(k)
-        place[k] = len(items)
+        found = place[k] = len(items)
         items.append(item)
-        return place[k]
+        return found
 
     walk(root)
     return items, named

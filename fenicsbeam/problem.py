@@ -41,6 +41,7 @@ import dolfinx.fem
 import numpy as np
 import numpy.typing as npt
 import ufl
+from ufl.coefficient import BaseCoefficient
 
 from fenicsbeam import kinematics as kin
 from fenicsbeam.centreline import quaternion_to_matrix
@@ -92,11 +93,31 @@ def _with_unknown(
     found = []
     for itg in integrals:
         if id(itg) not in seen:  # (the integral is kept with its entry: its id stays its own)
-            ids = frozenset(map(id, ufl.algorithms.analysis.extract_coefficients(itg.integrand())))
-            seen[id(itg)] = (itg, ids)
+            seen[id(itg)] = (itg, _coefficient_ids(itg.integrand()))
         if id(f) in seen[id(itg)][1]:
             found.append(itg)
     return found
+
+
+def _coefficient_ids(expr: ufl.core.expr.Expr) -> frozenset[int]:
+    """The ids of the coefficients in ``expr``.
+
+    A walk by ``id``, where UFL's ``extract_coefficients`` keeps the nodes it visited in a
+    set, which hashes every node: on a warm set-up nothing else hashes them.
+    """
+    visited: set[int] = set()
+    found: set[int] = set()
+    lifo = [expr]
+    while lifo:
+        e = lifo.pop()
+        if id(e) in visited:
+            continue
+        visited.add(id(e))
+        if not e._ufl_is_terminal_:
+            lifo.extend(e.ufl_operands)
+        elif isinstance(e, BaseCoefficient):
+            found.add(id(e))
+    return frozenset(found)
 
 
 def _derivative(
