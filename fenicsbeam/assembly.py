@@ -11,7 +11,12 @@ most of a Newton iteration:
 * the residual is lifted, :math:`b \mathrel{-}= J\,(g - x)` on the constrained columns, only
   when the iterate violates a condition, :math:`x_i \ne g_i` for a constrained :math:`i`
   (checked every call): after the first Newton step of a solve it satisfies them all, and
-  the lifting, an assembly of every block of the matrix, is zero.
+  the lifting, an assembly of every block of the matrix, is zero;
+* the iterate is assigned to the unknowns, the residual assembled by DOLFINx's C++ calls
+  and the conditions' rows set by one numpy operation, on a layout of the blocks made
+  once, where DOLFINx's Python wrappers dispatch, pack and slice by block, and set each
+  condition by a call, at every call (the report's chain: its solve 87 -> 75 ms, Lee's
+  frame's 518 -> 451 ms, ``benchmarks/bench_scenes.py``).
 
 The vectors and matrices are those of DOLFINx to the last bit (``tests/unit/test_assembly.py``).
 On the report's two-beam chain (54 unknowns, 9 blocks) a residual takes 0.11 ms instead of
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import operator
 from collections.abc import Callable, Sequence
+from itertools import pairwise
 from typing import Any
 
 from petsc4py import PETSc
@@ -78,7 +84,6 @@ class Callbacks:
         self.F, self.J, self.u, self.bcs, self._blocks = F, J, u, bcs, blocks
         self._after_assign, self._before_matrix = after_assign, before_matrix
         self._key: tuple[int, ...] | None = None
-        self._scratch: PETSc.Vec | None = None
         if self._blocked:
             spaces: Any = dolfinx.fem.petsc._extract_function_spaces
             rows, cols = spaces(J, 0), spaces(J, 1)
@@ -97,6 +102,18 @@ class Callbacks:
                 for square in [a.function_spaces[0] is a.function_spaces[1]]
             ]
             self._rows, self._cols = spaces(F), cols
+        # per block (one for one form): its compiled residual, its unknown's values, where its
+        # owned and ghost entries lie in a vector's local form (None: all of it), and an
+        # array to assemble it in (as DOLFINx's assemble_vector and assign do)
+        dtype: Any = PETSc.ScalarType
+        self._layout: list[tuple[Any, Any, slice | None, slice | None, Any]] = []
+        if self._blocked:
+            owned, ghosts = blocks
+            for f, v, o, g in zip(F, u, pairwise(owned), pairwise(ghosts), strict=True):
+                block = np.zeros(o[1] - o[0] + g[1] - g[0], dtype)
+                self._layout.append((f._cpp_object, v.x.array, slice(*o), slice(*g), block))
+        else:
+            self._layout.append((F._cpp_object, u.x.array, None, None, None))
 
     def install(self, snes: PETSc.SNES, A: PETSc.Mat) -> None:
         """Make these the residual and Newton-matrix callbacks of ``snes``, the matrix ``A``.
@@ -110,7 +127,7 @@ class Callbacks:
     # -- the conditions ----------------------------------------------------------------------
     def _conditions(self) -> None:
         """The conditions by block and in C++, again when the list changed."""
-        key = tuple(id(bc) for bc in self.bcs)
+        key = tuple(map(id, self.bcs))
         if key == self._key:
             return
         self._key = key
@@ -122,48 +139,72 @@ class Callbacks:
             self._bcs1 = by_block(self._cols, self.bcs)
 
     def _owned_conditions(self, b: PETSc.Vec) -> tuple[npt.NDArray[np.int32], npt.NDArray[Any]]:
-        """One form's conditions as arrays: the owned constrained entries and their values.
+        """The conditions as arrays: the owned constrained entries of ``b`` and their values.
 
         The values are those ``DirichletBC.set`` writes (read when the list of conditions
         changes: fenicsbeam's conditions hold constants). One numpy operation then does
-        what ``set_bc`` does by a call per condition.
+        what ``set_bc`` does by a call per condition (and per block): a block's owned
+        entries follow the blocks before it in the owned part of a block vector.
         """
         if self._owned is None:
-            values = np.zeros(b.getLocalSize(), dtype=PETSc.ScalarType)
-            dofs = []
-            for bc in self.bcs:
-                indices, first_ghost = bc.dof_indices()
-                dofs.append(indices[:first_ghost])
-                bc.set(values, None, 1.0)  # (owned entries only: the array is the owned part)
-            owned = np.unique(np.concatenate([np.empty(0, np.int32), *dofs])).astype(np.int32)
-            self._owned = owned, values[owned]
+            if self._blocked:
+                sizes = [V.dofmap.index_map.size_local * V.dofmap.index_map_bs for V in self._rows]
+                by_block = self._bcs0
+            else:
+                sizes, by_block = [b.getLocalSize()], [self.bcs]
+            offset = 0
+            dofs, values = [np.empty(0, np.int32)], [np.empty(0, PETSc.ScalarType)]
+            for size, bcs in zip(sizes, by_block, strict=True):
+                g = np.zeros(size, dtype=PETSc.ScalarType)
+                found = [np.empty(0, np.int32)]
+                for bc in bcs:
+                    indices, first_ghost = bc.dof_indices()
+                    found.append(indices[:first_ghost])
+                    bc.set(g, None, 1.0)  # (owned entries only: the array is the owned part)
+                owned = np.unique(np.concatenate(found))
+                dofs.append((offset + owned).astype(np.int32))
+                values.append(g[owned])
+                offset += size
+            self._owned = np.concatenate(dofs), np.concatenate(values)
         return self._owned
 
     def _violated(self, x: PETSc.Vec, b: PETSc.Vec) -> bool:
         """Whether ``x`` misses a condition's value (collective)."""
-        if not self._blocked:
-            dofs, g = self._owned_conditions(b)
-            missed = not np.array_equal(x.array_r[dofs], g)
-            comm = b.getComm()
-            return bool(missed if comm.getSize() == 1 else comm.tompi4py().allreduce(missed))
-        if not self.bcs:
-            return False
-        if self._scratch is None:
-            self._scratch = b.duplicate()
-        scratch = self._scratch
-        if self._blocks is not None:
-            scratch.setAttr("_blocks", self._blocks)
-        with scratch.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.set_bc(scratch, self._bcs0, x0=x, alpha=-1.0)
-        norm: Any = scratch.norm(_INF)
-        return bool(norm > 0.0)
+        dofs, g = self._owned_conditions(b)
+        missed = not np.array_equal(x.array_r[dofs], g)
+        comm = b.getComm()
+        return bool(missed if comm.getSize() == 1 else comm.tompi4py().allreduce(missed))
 
     def _assign(self, x: PETSc.Vec) -> None:
+        """The unknowns' values from ``x`` (``dolfinx.fem.petsc.assign(x, u)``)."""
         x.ghostUpdate(addv=_INSERT, mode=_FORWARD)
-        dolfinx.fem.petsc.assign(x, self.u)  # type: ignore[arg-type]
+        with x.localForm() as local:
+            values = local.array_r
+            for _, u, owned, ghosts, _ in self._layout:
+                if owned is None:
+                    u[:] = values
+                else:
+                    n = owned.stop - owned.start
+                    u[:n] = values[owned]
+                    u[n:] = values[ghosts]
         if self._after_assign is not None:
             self._after_assign()
+
+    def _assemble_residual(self, b: PETSc.Vec) -> None:
+        """``b`` = the forms' residual (``dolfinx.fem.petsc.assemble_vector(b, F)`` on zero)."""
+        with b.localForm() as local:
+            values = local.array_w
+            values[:] = 0.0
+            for a, _, owned, ghosts, block in self._layout:
+                packed = _cpp.fem.pack_constants(a), _cpp.fem.pack_coefficients(a)
+                if owned is None:
+                    _cpp.fem.assemble_vector(values, a, *packed)
+                    continue
+                block[:] = 0.0
+                _cpp.fem.assemble_vector(block, a, *packed)
+                n = owned.stop - owned.start
+                values[owned] += block[:n]
+                values[ghosts] += block[n:]
 
     # -- the callbacks -----------------------------------------------------------------------
     def residual(self, snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:
@@ -173,22 +214,16 @@ class Callbacks:
         if self._blocks is not None:
             b.setAttr("_blocks", self._blocks)
             x.setAttr("_blocks", self._blocks)
-        with b.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(b, self.F)  # type: ignore[arg-type]
-        lift = self._violated(x, b)
-        if self._blocked:
-            if lift:
+        self._assemble_residual(b)
+        if self._violated(x, b):  # (lifted: the matrix's columns of the conditions)
+            if self._blocked:
                 lift_blocks: Any = dolfinx.fem.petsc.apply_lifting
                 lift_blocks(b, self.J, bcs=self._bcs1, x0=x, alpha=-1.0)
-            b.ghostUpdate(addv=_ADD, mode=_REVERSE)
-            dolfinx.fem.petsc.set_bc(b, self._bcs0, x0=x, alpha=-1.0)
-        else:
-            if lift:
+            else:
                 dolfinx.fem.petsc.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
-            b.ghostUpdate(addv=_ADD, mode=_REVERSE)
-            dofs, g = self._owned_conditions(b)  # (set_bc(b, bcs, x0=x, alpha=-1))
-            b.array_w[dofs] = -(g - x.array_r[dofs])
+        b.ghostUpdate(addv=_ADD, mode=_REVERSE)
+        dofs, g = self._owned_conditions(b)  # (set_bc(b, bcs, x0=x, alpha=-1))
+        b.array_w[dofs] = -(g - x.array_r[dofs])
         b.ghostUpdate(addv=_INSERT, mode=_FORWARD)
 
     def jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
@@ -224,11 +259,6 @@ class Callbacks:
                 _cpp.fem.petsc.insert_diagonal(block, V, bcs, 1.0)
                 A.restoreLocalSubMatrix(is0[i], is1[j], block)
         A.assemble()
-
-    def __del__(self) -> None:
-        """Destroy the PETSc vector made here."""
-        if getattr(self, "_scratch", None) is not None:
-            self._scratch.destroy()  # type: ignore[union-attr]
 
 
 # -- the block matrix's nonzero pattern --------------------------------------------------------
