@@ -634,9 +634,12 @@ def compiled_forms(
     :func:`.canonical.labels` key) are compiled once, as the first of them, in its part; a
     part left with none is not compiled. Without, no labels are made (a problem of one group
     has no twins: its forms are keyed by their structure keys; ``bench_setup.py``'s keys
-    phase of Lee's frame took 28 ms with those, 36-37 ms with labels). With
-    ``split`` too, each form is compiled in :func:`pieces` (a :class:`.canonical.Split`),
-    so that two groups' beams' integrals are twins where their joints differ.
+    phase of Lee's frame took 28 ms with those, 36-37 ms with labels, each form walked
+    alone). With ``split`` too, each form is compiled in :func:`pieces` (a
+    :class:`.canonical.Split`), so that two groups' beams' integrals are twins where their
+    joints differ. The labels or keys of all the forms and pieces share one
+    :class:`.signature.Nodes`: UFL's objects are walked once per distinct node (Lee's
+    frame's labels: 28 ms).
     """
     split_into: dict[int, list[ufl.Form]] = {}
     nodes = Nodes()  # (the forms' shared nodes walked once)
