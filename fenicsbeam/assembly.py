@@ -13,10 +13,11 @@ most of a Newton iteration:
   (checked every call): after the first Newton step of a solve it satisfies them all, and
   the lifting, an assembly of every block of the matrix, is zero;
 * the iterate is assigned to the unknowns, the residual assembled by DOLFINx's C++ calls
-  and the conditions' rows set by one numpy operation, on a layout of the blocks made
-  once, where DOLFINx's Python wrappers dispatch, pack and slice by block, and set each
-  condition by a call, at every call (the report's chain: its solve 87 -> 75 ms, Lee's
-  frame's 518 -> 451 ms, ``benchmarks/bench_scenes.py``).
+  (:class:`VectorAssembly`, also the planar half-angle Newton's vector of D) and the
+  conditions' rows set by one numpy operation, on a layout of the blocks made once, where
+  DOLFINx's Python wrappers dispatch, pack and slice by block, and set each condition by a
+  call, at every call (the report's chain: its solve 87 -> 75 ms, Lee's frame's 518 -> 451
+  ms, ``benchmarks/bench_scenes.py``).
 
 The vectors and matrices are those of DOLFINx to the last bit (``tests/unit/test_assembly.py``).
 On the report's two-beam chain (54 unknowns, 9 blocks) a residual takes 0.11 ms instead of
@@ -42,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from dolfinx import cpp as _cpp
 
-__all__ = ["Callbacks", "block_lgmaps", "create_matrix"]
+__all__ = ["Callbacks", "VectorAssembly", "block_lgmaps", "create_matrix"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
 _ADD: Any = PETSc.InsertMode.ADD
@@ -50,6 +51,49 @@ _FORWARD: Any = PETSc.ScatterMode.FORWARD
 _REVERSE: Any = PETSc.ScatterMode.REVERSE
 _FLUSH: Any = PETSc.Mat.AssemblyType.FLUSH
 _INF: Any = PETSc.NormType.NORM_INFINITY
+
+
+class VectorAssembly:
+    """``dolfinx.fem.petsc.assemble_vector(b, F)`` into a zeroed ``b``, its block layout made once.
+
+    DOLFINx's Python wrapper dispatches on the arguments, packs the data and slices the
+    vector by block at every call; this calls DOLFINx's C++ assembly on arrays made once
+    (per block: its compiled form, where its owned and ghost entries lie in the vector's
+    local form, an array to assemble it in). The same vector to the last bit.
+
+    Args:
+        F: the compiled form, or one per block.
+        blocks: the block layout of the vectors (their ``"_blocks"`` attribute), ``None``
+            for one form.
+    """
+
+    def __init__(self, F: Any, blocks: Any = None):
+        """Make the layout (not collective)."""
+        dtype: Any = PETSc.ScalarType
+        self.parts: list[tuple[Any, slice | None, slice | None, Any]] = []
+        if isinstance(F, Sequence):
+            owned, ghosts = blocks
+            for f, o, g in zip(F, pairwise(owned), pairwise(ghosts), strict=True):
+                block = np.zeros(o[1] - o[0] + g[1] - g[0], dtype)
+                self.parts.append((f._cpp_object, slice(*o), slice(*g), block))
+        else:
+            self.parts.append((F._cpp_object, None, None, None))
+
+    def __call__(self, b: PETSc.Vec) -> None:
+        """``b`` = the forms' vector (owned and ghost entries, not yet accumulated)."""
+        with b.localForm() as local:
+            values = local.array_w
+            values[:] = 0.0
+            for a, owned, ghosts, block in self.parts:
+                packed = _cpp.fem.pack_constants(a), _cpp.fem.pack_coefficients(a)
+                if owned is None:
+                    _cpp.fem.assemble_vector(values, a, *packed)
+                    continue
+                block[:] = 0.0
+                _cpp.fem.assemble_vector(block, a, *packed)
+                n = owned.stop - owned.start
+                values[owned] += block[:n]
+                values[ghosts] += block[n:]
 
 
 class Callbacks:
@@ -102,18 +146,15 @@ class Callbacks:
                 for square in [a.function_spaces[0] is a.function_spaces[1]]
             ]
             self._rows, self._cols = spaces(F), cols
-        # per block (one for one form): its compiled residual, its unknown's values, where its
-        # owned and ghost entries lie in a vector's local form (None: all of it), and an
-        # array to assemble it in (as DOLFINx's assemble_vector and assign do)
-        dtype: Any = PETSc.ScalarType
-        self._layout: list[tuple[Any, Any, slice | None, slice | None, Any]] = []
-        if self._blocked:
-            owned, ghosts = blocks
-            for f, v, o, g in zip(F, u, pairwise(owned), pairwise(ghosts), strict=True):
-                block = np.zeros(o[1] - o[0] + g[1] - g[0], dtype)
-                self._layout.append((f._cpp_object, v.x.array, slice(*o), slice(*g), block))
-        else:
-            self._layout.append((F._cpp_object, u.x.array, None, None, None))
+        # the residual's assembly, and per block (one for one form) its unknown's values and
+        # where its owned and ghost entries lie in a vector's local form (None: all of it)
+        self._assemble_residual = VectorAssembly(F, blocks)
+        self._layout = [
+            (v.x.array, owned, ghosts)
+            for v, (_, owned, ghosts, _) in zip(
+                u if self._blocked else [u], self._assemble_residual.parts, strict=True
+            )
+        ]
 
     def install(self, snes: PETSc.SNES, A: PETSc.Mat) -> None:
         """Make these the residual and Newton-matrix callbacks of ``snes``, the matrix ``A``.
@@ -180,7 +221,7 @@ class Callbacks:
         x.ghostUpdate(addv=_INSERT, mode=_FORWARD)
         with x.localForm() as local:
             values = local.array_r
-            for _, u, owned, ghosts, _ in self._layout:
+            for u, owned, ghosts in self._layout:
                 if owned is None:
                     u[:] = values
                 else:
@@ -189,22 +230,6 @@ class Callbacks:
                     u[n:] = values[ghosts]
         if self._after_assign is not None:
             self._after_assign()
-
-    def _assemble_residual(self, b: PETSc.Vec) -> None:
-        """``b`` = the forms' residual (``dolfinx.fem.petsc.assemble_vector(b, F)`` on zero)."""
-        with b.localForm() as local:
-            values = local.array_w
-            values[:] = 0.0
-            for a, _, owned, ghosts, block in self._layout:
-                packed = _cpp.fem.pack_constants(a), _cpp.fem.pack_coefficients(a)
-                if owned is None:
-                    _cpp.fem.assemble_vector(values, a, *packed)
-                    continue
-                block[:] = 0.0
-                _cpp.fem.assemble_vector(block, a, *packed)
-                n = owned.stop - owned.start
-                values[owned] += block[:n]
-                values[ghosts] += block[n:]
 
     # -- the callbacks -----------------------------------------------------------------------
     def residual(self, snes: PETSc.SNES, x: PETSc.Vec, b: PETSc.Vec) -> None:

@@ -34,6 +34,7 @@ import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
 
+from fenicsbeam.assembly import VectorAssembly
 from fenicsbeam.problem import StressPredictor
 
 __all__ = ["HalfAngleNewton", "HalfAnglePredictor", "half_angle_nodes"]
@@ -117,9 +118,10 @@ class HalfAngleNewton:
         kind: str | None,
     ):
         """Wrap the SNES's Newton-matrix callback (collective)."""
-        self._x, self._F_D, self._bcs = x, F_D, bcs
+        self._x, self._bcs = x, bcs
         spaces = [f.function_space for f in y]
         self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
+        self._assemble_D = VectorAssembly(F_D, self._by.getAttr("_blocks") if kind else None)
         self._mapped = [a is not b for a, b in zip(x, y, strict=True)]
         owned = [
             f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
@@ -163,27 +165,29 @@ class HalfAngleNewton:
     def _add_diagonal(self, J: PETSc.Mat) -> None:
         """J += D at the current state (after the chain-rule matrix is assembled)."""
         by = self._by
-        with by.localForm() as local:
-            local.set(0.0)
-        dolfinx.fem.petsc.assemble_vector(by, self._F_D)  # type: ignore[arg-type]
+        self._assemble_D(by)
         by.ghostUpdate(addv=_ADD, mode=_REVERSE)
         r = by.array_r
         if getattr(self, "_d", None) is None:
             self._d = J.createVecLeft()
-        d = self._d
-        values = np.zeros(self._offsets[-1])
-        for k, (mapped, u) in enumerate(zip(self._mapped, self._x, strict=True)):
-            if not mapped:
-                continue
-            n = self._offsets[k + 1] - self._offsets[k]
-            half = 0.5 * u.x.array[2:n:3]
-            ry = r[self._offsets_y[k] : self._offsets_y[k + 1]]
-            values[self._offsets[k] + 2 : self._offsets[k + 1] : 3] = -0.25 * (
-                np.cos(half) * ry[2::4] + np.sin(half) * ry[3::4]
-            )
+            self._values = np.zeros(self._offsets[-1])
+            # per mapped block: its angles (owned), its rows of D, its (c, s) rows of r
+            self._angles = [
+                (u.x.array[2 : self._offsets[k + 1] - self._offsets[k] : 3],
+                 slice(self._offsets[k] + 2, self._offsets[k + 1], 3),
+                 slice(self._offsets_y[k] + 2, self._offsets_y[k + 1], 4),
+                 slice(self._offsets_y[k] + 3, self._offsets_y[k + 1], 4))
+                for k, (mapped, u) in enumerate(zip(self._mapped, self._x, strict=True))
+                if mapped
+            ]  # fmt: skip
+        values = self._values
+        values[:] = 0.0
+        for theta, rows, c, s in self._angles:
+            half = 0.5 * theta
+            values[rows] = -0.25 * (np.cos(half) * r[c] + np.sin(half) * r[s])
         values[self._constrained()] = 0.0  # (rows of 1 there)
-        d.array_w[:] = values
-        J.setDiagonal(d, addv=_ADD)
+        self._d.array_w[:] = values
+        J.setDiagonal(self._d, addv=_ADD)
 
     def __del__(self) -> None:
         """Destroy the PETSc vectors made here."""
