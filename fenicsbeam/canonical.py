@@ -39,7 +39,6 @@ from dolfinx.fem.forms import _ufl_to_dolfinx_domain, get_integration_domains
 from ufl.algorithms.domain_analysis import canonicalize_metadata
 from ufl.algorithms.signature import compute_multiindex_hashdata
 from ufl.classes import Coefficient, Constant, MultiIndex
-from ufl.core.base_form_operator import BaseFormOperator
 from ufl.utils.counted import Counted
 
 from .signature import _DATA, Nodes, _Graph, _store_analysis, _Unhandled, fast
@@ -193,37 +192,7 @@ class Split(NamedTuple):
 
 def _graph(integrands: list[Any], nodes: Nodes | None = None) -> _Graph:
     """The graph of ``integrands`` (one walk, the nodes UFL's equality tells apart)."""
-    if nodes is not None:
-        return nodes.graph(integrands)
-    met: dict[int, int] = {}  # a node's place by its id (the integrands keep their nodes alive)
-    place: dict[Any, int] = {}  # a terminal's by UFL's equality, an operator's by its operands
-    graph = _Graph([], [], {}, [])
-
-    def visit(e: Any) -> int:
-        k = met.get(id(e))
-        if k is not None:
-            return k
-        if e._ufl_is_terminal_:
-            k = place.get(e)
-            if k is None:
-                k = place[e] = len(graph.codes)
-                graph.codes.append(-1)
-                graph.operands.append(())
-                graph.terminals[k] = e
-        elif isinstance(e, BaseFormOperator):
-            raise _Unhandled
-        else:
-            code, children = e._ufl_typecode_, tuple([visit(op) for op in e.ufl_operands])
-            k = place.get((code, children))
-            if k is None:
-                k = place[code, children] = len(graph.codes)
-                graph.codes.append(code)
-                graph.operands.append(children)
-        met[id(e)] = k
-        return k
-
-    graph.roots = [visit(e) for e in integrands]
-    return graph
+    return (Nodes() if nodes is None else nodes).graph(integrands)
 
 
 def _anonymous(t: Any) -> int:

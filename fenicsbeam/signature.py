@@ -269,11 +269,15 @@ class Nodes:
     def graph(self, integrands: list[Any]) -> _Graph:
         """The graph of ``integrands``, numbered as a walk of them alone numbers it.
 
-        Their distinct nodes in post-order (:func:`.canonical._graph`).
+        Their distinct nodes in post-order, as first met. The first graph of a ``Nodes`` is
+        its walk's; a later one is renumbered from the nodes walked, as integers.
         """
+        fresh = not self._codes
         shared = [self._visit(e) for e in integrands]
         self._kept.extend(integrands)
         codes, operands, terminals = self._codes, self._operands, self._terminals
+        if fresh:  # (the first graph walked is numbered as its walk met it)
+            return _Graph(list(codes), list(operands), dict(terminals), shared)
         local: dict[int, int] = {}
         graph = _Graph([], [], {}, [])
 
