@@ -358,9 +358,11 @@ class ReferenceFields:
         pc = group.parent_cells
         cell_x, cell_s = beam_mesh.cell_x[pc], beam_mesh.cell_s[pc]
         h = np.linalg.norm(cell_x[:, 1] - cell_x[:, 0], axis=1)
-        V = beam_mesh.space(group.mesh, lagrange_element(degree))
-        dofs = V.dofmap.list
-        x = V.tabulate_dof_coordinates()
+        r0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (3,))))
+        q0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (4,))))
+        # (the nodes of r0's space: its dofmap lists them, blocked, as a scalar space's would)
+        dofs = r0.function_space.dofmap.list
+        x = r0.function_space.tabulate_dof_coordinates()
         # Arc length at each node: linear along the chord of (any) cell holding it.
         t = np.linalg.norm(x[dofs] - cell_x[:, :1], axis=2) / h[:, None]
         s_cell = cell_s[:, :1] + t * (cell_s[:, 1:] - cell_s[:, :1])
@@ -369,8 +371,6 @@ class ReferenceFields:
         s[dofs.ravel()] = s_cell.ravel()
         beam[dofs.ravel()] = np.repeat(beam_mesh.cell_beam[pc], dofs.shape[1])
 
-        r0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (3,))))
-        q0 = dolfinx.fem.Function(beam_mesh.space(group.mesh, lagrange_element(degree, (4,))))
         r0.name, q0.name = f"r0_{group.index}", f"q0_{group.index}"
         r0_values = r0.x.array.reshape(-1, 3)
         q0_values = q0.x.array.reshape(-1, 4)
