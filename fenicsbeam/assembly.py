@@ -50,7 +50,6 @@ _ADD: Any = PETSc.InsertMode.ADD
 _FORWARD: Any = PETSc.ScatterMode.FORWARD
 _REVERSE: Any = PETSc.ScatterMode.REVERSE
 _FLUSH: Any = PETSc.Mat.AssemblyType.FLUSH
-_INF: Any = PETSc.NormType.NORM_INFINITY
 
 
 class VectorAssembly:

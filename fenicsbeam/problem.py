@@ -103,7 +103,8 @@ def _coefficient_ids(expr: ufl.core.expr.Expr) -> frozenset[int]:
     """The ids of the coefficients in ``expr``.
 
     A walk by ``id``, where UFL's ``extract_coefficients`` keeps the nodes it visited in a
-    set, which hashes every node: on a warm set-up nothing else hashes them.
+    set, which hashes every node (the JIT's keys no longer need those hashes: see
+    :class:`fenicsbeam.signature.Nodes`).
     """
     visited: set[int] = set()
     found: set[int] = set()

@@ -226,11 +226,12 @@ class Nodes:
     """The distinct nodes of many forms' expressions (by UFL's equality), each walked once.
 
     A problem's forms share most of their nodes: a Newton block holds its residual's
-    expression under the derivative, a chain's blocks hold their groups' energies. Lee's
-    frame's 16 graphs of labels hold 6655 nodes, 1067 of them distinct. With one ``Nodes``
-    for them all, :func:`labels` walks UFL's objects once per distinct node and each form's
-    graph as integers. It keeps the integrands it walked, so their ids stay theirs while it
-    lives.
+    expression under the derivative, a chain's blocks hold their groups' energies (Lee's
+    frame's graphs of labels hold more than twice as many nodes as are distinct:
+    ``tests/unit/test_canonical.py``). With one ``Nodes``
+    for them all, :func:`structure_key` and :func:`.canonical.labels` walk UFL's objects
+    once per distinct node, and number each form's graph but the first over integers. It
+    keeps the integrands it walked, so their ids stay theirs while it lives.
     """
 
     def __init__(self) -> None:
@@ -240,7 +241,6 @@ class Nodes:
         self._codes: list[int] = []
         self._operands: list[tuple[int, ...]] = []
         self._terminals: dict[int, Any] = {}
-        self._anonymous: dict[int, int] = {}
         self._kept: list[Any] = []
 
     def _visit(self, e: Any) -> int:
@@ -301,16 +301,18 @@ def structure_key(form: Any, nodes: Nodes | None = None) -> str | None:
     """A digest of what UFL's signature of ``form`` is made of, without UFL's hashing.
 
     One walk of the integrands lists their distinct nodes in post-order, each as its type
-    and the places of its operands, and each terminal as UFL's digest of its data, the
-    counted terminals numbered as UFL numbers them and the free indices as this walk first
-    meets them (a consistent renaming, as UFL's own numbering is). With the rest of each
-    integral's data, that is what the signature hashes, in about half the time of the
-    signature's walks and node-by-node SHA-512 (``benchmarks/bench_setup.py``).
+    and the places of its operands, and each terminal as UFL's data of it (the data UFL's
+    digest of it is made from), the counted terminals numbered as UFL numbers them and the
+    free indices as this walk first meets them (a consistent renaming, as UFL's own
+    numbering is). With the rest of each integral's data, that is what the signature
+    hashes; it is serialised by ``marshal`` and hashed once (BLAKE2b), in a fraction of the
+    time of the signature's walks and node-by-node SHA-512 (``benchmarks/bench_setup.py``).
 
-    Nodes are told apart by UFL's equality, as its signature's cache of hashes tells them
-    apart (``compute_expression_hashdata``), so the key does not depend on how the
-    expression shares its nodes (which UFL's caches of small objects, and the garbage
-    collector, decide). Two forms with the same key have the same signature. The walk
+    Nodes are told apart as UFL's equality tells them apart, as its signature's cache of
+    hashes does (``compute_expression_hashdata``): terminals by that equality, operators by
+    their type and their operands' places (:class:`Nodes`). So the key does not depend on
+    how the expression shares its nodes (which UFL's caches of small objects, and the
+    garbage collector, decide). Two forms with the same key have the same signature. The walk
     stores on the form what :func:`sign` would (constants, arguments, coefficients,
     terminal numbering), and the key. With ``nodes``, the forms it walks share UFL's nodes
     walked once (:class:`Nodes`). ``None`` where :func:`sign` would do nothing, or the

@@ -18,7 +18,8 @@ from test_planar import SCENES  # noqa: E402
 
 import fenicsbeam  # noqa: E402
 import fenicsbeam.jit  # noqa: E402
-from fenicsbeam.canonical import Nodes, Numbering, _labels, labels  # noqa: E402
+from fenicsbeam.canonical import Numbering, _graph, _labels, labels  # noqa: E402
+from fenicsbeam.signature import Nodes  # noqa: E402
 from fenicsbeam.solver import Solver, discretise, jit_options  # noqa: E402
 
 MESHES = Path(__file__).resolve().parents[2] / "meshes"
@@ -73,6 +74,9 @@ def test_labels_of_shared_nodes_are_each_form_s_own(name: str) -> None:
     shared = [_labels(f, nodes) for f in forms]
     alone = [_labels(f, None) for f in forms]
     assert all(a is not None for a in alone)
+    if name == "lee_frame":  # (what sharing saves: the forms' graphs share most nodes)
+        walked = sum(len(_graph([i.integrand() for i in f.integrals()]).codes) for f in forms)
+        assert walked > 2 * len(nodes._codes)  # (the distinct nodes, walked once)
     assert len({a.key for a in alone}) > 3  # type: ignore[union-attr]
     for a, b in zip(alone, shared, strict=True):
         assert b is not None and a is not None
