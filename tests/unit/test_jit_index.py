@@ -120,7 +120,7 @@ def test_no_key_for_an_expression_deeper_than_recursion(monkeypatch) -> None:
     module."""
     part = _parts(fenicsbeam.load_scene(MESHES / "bend45.toml"), monkeypatch)[0]
     fresh = [fenicsbeam.signature.make_form(list(f.integrals())) for f in part]
-    assert all(structure_key(f) is not None for f in fresh)  # (UFL hashes cached from here)
+    assert all(structure_key(f) is not None for f in fresh)  # (at the usual recursion limit)
     # (new forms of the same integrals: a form keeps its key and labels once made)
     copies, others = (
         [fenicsbeam.signature.make_form(list(f.integrals())) for f in part] for _ in "ab"
