@@ -16,7 +16,8 @@ arc length: the exact tangent). Phases:
 * planar check: whether the scene is planar (``discretise``'s ``is_planar``) and its plane;
 * mesh: the parent mesh, groups, submeshes, joint sites (``create_beam_mesh``), chords;
 * reference fields: the interpolated reference geometry (``ReferenceFields.create``);
-* spaces and kinematics: spaces, unknowns and the UFL kinematics of each group;
+* spaces and kinematics: spaces, unknowns and the UFL kinematics of each group (in 3D made
+  when the forms first read them);
 * checks, data, supports: the scene's checks, load and stiffness fields, joint data,
   Dirichlet conditions;
 * forms (UFL): the energies, the residual, the Newton matrix and the "mip" residual as UFL
@@ -30,7 +31,12 @@ arc length: the exact tangent). Phases:
 * block matrix: the Newton matrix of a chain (``assembly.create_matrix``, its pattern);
 * other: what is left (scales, tolerances, Python).
 
-A second table gives DOLFINx's own floor: the warm set-up of a bare ``NonlinearProblem`` of
+Each case is set up twice over: through UFL (``FENICSBEAM_RECIPES=off``: what the first
+problem of a structure in a process pays), and from the recipe that the warm-ups recorded
+(``fenicsbeam.recipe``: a problem of a structure set up before, with other numbers or the
+same; no UFL form, kinematics or key is made). A table per way.
+
+A last table gives DOLFINx's own floor: the warm set-up of a bare ``NonlinearProblem`` of
 the planar elastica's size (an interval of 8 cells, a P3 space of 3 components, one small
 nonlinear form, a Dirichlet condition, SNES with LU) and the time of its Newton iteration,
 what any solver built on DOLFINx's forms and PETSc's SNES pays before its model's forms.
@@ -45,6 +51,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import os
 import sys
 import time
 from collections import defaultdict
@@ -109,6 +116,7 @@ def instrument(timer: PhaseTimer) -> None:
     import fenicsbeam.nodal as nodal
     import fenicsbeam.planar as planar
     import fenicsbeam.problem as problem
+    import fenicsbeam.recipe as recipe
     import fenicsbeam.reduced as reduced
     import fenicsbeam.solver as solver
 
@@ -121,6 +129,7 @@ def instrument(timer: PhaseTimer) -> None:
         timer.wrap(cls, "__init__", "checks, data, supports")  # what its phases leave
         timer.wrap(cls, "_define_group", "spaces and kinematics")
         timer.wrap(cls, "_define_forms", "forms (UFL)")
+    timer.wrap(problem.BeamProblem, "_group_kinematics", "spaces and kinematics")  # (when read)
     for name in ("residual", "jacobian", "mip_residual"):
         timer.wrap(problem.ChainProblem, name, "forms (UFL)")
     timer.wrap(ufl.form.Form, "_compute_signature", "signatures, keys (UFL)")
@@ -129,6 +138,7 @@ def instrument(timer: PhaseTimer) -> None:
     timer.wrap(jit, "labels", "signatures, keys (UFL)")  # (the index's, for a chain's groups)
     timer.wrap(jit, "compiled_forms", "cache look-up")
     timer.wrap(jit, "forms", "DOLFINx forms")
+    timer.wrap(recipe.Recipe, "forms", "DOLFINx forms")
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")
     timer.wrap(dolfinx.fem.petsc.NonlinearProblem, "__init__", "SNES")
     timer.wrap(reduced.HalfAngleNewton, "__init__", "SNES")
@@ -241,21 +251,28 @@ def main(argv: list[str] | None = None) -> None:
     comm = MPI.COMM_WORLD if args.world else MPI.COMM_SELF
     timer = PhaseTimer()
     instrument(timer)
-    results = {}
-    for title, s in scenes(args.chain).items():
-        s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, steps=2))
-        results[title] = measure(s, timer, args.repeat, comm)
+    ways = {"off": "through UFL", "on": "from a recipe"}
+    results: dict[str, dict[str, Any]] = {way: {} for way in ways}
+    for way in ways:
+        os.environ["FENICSBEAM_RECIPES"] = way
+        for title, s in scenes(args.chain).items():
+            s = dataclasses.replace(s, solver=dataclasses.replace(s.solver, steps=2))
+            results[way][title] = measure(s, timer, args.repeat, comm)
     if MPI.COMM_WORLD.rank > 0:
         return
-    headers = ["phase", *(f"{t} ({results[t][2]} unknowns), ms" for t in results)]
-    rows = [[p, *(f"{results[t][0][p]:.2f}" for t in results)] for p in PHASES]
-    rows.append(["**total** (wall)", *(f"**{results[t][1]:.1f}**" for t in results)])
     command = " ".join([".venv/bin/python", "benchmarks/bench_setup.py", *sys.argv[1:]])
     print(f"## Warm set-up by phase ({machine()})\n")
     print(f"`{command}`: mean of {args.repeat} set-ups after 2 warm-ups; {load_average()}.\n")
-    print(markdown_table(headers, rows))
+    for way, name in ways.items():
+        found = results[way]
+        headers = ["phase", *(f"{t} ({found[t][2]} unknowns), ms" for t in found)]
+        rows = [[p, *(f"{found[t][0][p]:.2f}" for t in found)] for p in PHASES]
+        rows.append(["**total** (wall)", *(f"**{found[t][1]:.1f}**" for t in found)])
+        print(f"{name[0].upper()}{name[1:]} (`FENICSBEAM_RECIPES={way}`):\n")
+        print(markdown_table(headers, rows))
+        print()
     setup, iteration = dolfinx_floor(args.repeat)
-    print("\nDOLFINx's floor (a bare `NonlinearProblem`, 75 unknowns; see the docstring):\n")
+    print("DOLFINx's floor (a bare `NonlinearProblem`, 75 unknowns; see the docstring):\n")
     print(
         markdown_table(
             ["warm set-up, ms (mean)", "Newton iteration, ms (best)"],

@@ -46,10 +46,12 @@ from .signature import _DATA, Nodes, _Graph, _store_analysis, _Unhandled, fast
 __all__ = [
     "Binding",
     "Compiled",
+    "FormData",
     "Labels",
     "Numbering",
     "Split",
     "bind",
+    "form_data",
     "integration_domains",
     "labels",
     "stored",
@@ -181,13 +183,37 @@ class Compiled(NamedTuple):
     binding: Binding
 
 
+class FormData(NamedTuple):
+    """What a DOLFINx form takes of its UFL form, besides the compiled code and its binding.
+
+    Attributes:
+        spaces: the arguments' function spaces, in the form's order (test, trial).
+        subdomain_data: integral type -> the subdomain data of its measures (UFL's lists).
+        mesh: the DOLFINx mesh of the integration domain.
+    """
+
+    spaces: tuple[Any, ...]
+    subdomain_data: dict[str, list[Any]]
+    mesh: Any
+
+
+def form_data(form: ufl.Form | FormData) -> FormData:
+    """``form``'s :class:`FormData` (a form of one integration domain)."""
+    if isinstance(form, FormData):
+        return form
+    (domain,) = list(form.subdomain_data().keys())
+    spaces = tuple(a.ufl_function_space() for a in form.arguments())
+    return FormData(spaces, form.subdomain_data()[domain], domain.ufl_cargo())
+
+
 class Split(NamedTuple):
     """A form compiled in pieces, each with its compiled code.
 
-    The pieces: its beams' integrals and its joints' (:func:`.jit.pieces`).
+    The pieces: its beams' integrals and its joints' (:func:`.jit.pieces`), as UFL forms or
+    their :class:`FormData` (a recipe's, :mod:`fenicsbeam.recipe`).
     """
 
-    pieces: list[tuple[ufl.Form, Compiled]]
+    pieces: list[tuple[ufl.Form | FormData, Compiled]]
 
 
 def _graph(integrands: list[Any], nodes: Nodes | None = None) -> _Graph:
@@ -399,15 +425,14 @@ def bind(form: ufl.Form, numbering: Numbering | None) -> Binding:
 
 
 def integration_domains(
-    form: ufl.Form, ufcx_form: Any, binding: Binding
+    form: ufl.Form | FormData, ufcx_form: Any, binding: Binding
 ) -> dict[IntegralType, list[tuple[int, np.ndarray]]]:
     """The entities of each of the module's integrals, from ``form``'s subdomain data.
 
     What :func:`dolfinx.fem.form` computes, with the module's subdomain ids mapped to the
     form's own (:attr:`Binding.subdomains`).
     """
-    (domain,) = list(form.subdomain_data().keys())
-    data = form.subdomain_data()[domain]
+    data = form_data(form).subdomain_data
     ids: dict[str, list[int]] = {key: [] for key in data}
     offsets = [ufcx_form.form_integral_offsets[i] for i in range(len(IntegralType) + 1)]
     for i in range(len(offsets) - 1):

@@ -53,7 +53,17 @@ import ufl.corealg.dag_traverser
 from dolfinx.fem import IntegralType
 
 from . import nodal
-from .canonical import Compiled, Numbering, Split, bind, integration_domains, labels, stored
+from .canonical import (
+    Compiled,
+    FormData,
+    Numbering,
+    Split,
+    bind,
+    form_data,
+    integration_domains,
+    labels,
+    stored,
+)
 from .signature import Nodes, make_form, sign, structure_key
 
 __all__ = [
@@ -684,9 +694,9 @@ def compiled_forms(
 
 
 def create_form(
-    form: ufl.Form, code: Compiled | Split, entity_maps: list[Any], cache: Path
+    form: ufl.Form | FormData, code: Compiled | Split, entity_maps: list[Any], cache: Path
 ) -> dolfinx.fem.Form:
-    """The DOLFINx form of ``form`` from its compiled code.
+    """The DOLFINx form of ``form`` (or of its :class:`.canonical.FormData`) from its code.
 
     What :func:`dolfinx.fem.form` does with a module of the form's own, here with the form's
     data in the module's order (:class:`.canonical.Compiled`); a split form (:func:`pieces`)
@@ -695,7 +705,7 @@ def create_form(
     """
     if isinstance(code, Split):
         return _joined_form(code, entity_maps, cache)
-    (domain,) = list(form.subdomain_data().keys())
+    data = form_data(form)
     ufcx_form, module, binding = code
     coefficients = [
         binding.coefficients[ufcx_form.original_coefficient_positions[i]]._cpp_object
@@ -703,12 +713,12 @@ def create_form(
     ]
     cpp = dolfinx.fem.forms.form_cpp_class(dolfinx.default_scalar_type)(
         [module.ffi.cast("uintptr_t", module.ffi.addressof(ufcx_form))],
-        [a.ufl_function_space()._cpp_object for a in form.arguments()],
+        [V._cpp_object for V in data.spaces],
         coefficients,
         [c._cpp_object for c in binding.constants],
-        integration_domains(form, ufcx_form, binding),
+        integration_domains(data, ufcx_form, binding),
         [m._cpp_object for m in entity_maps],
-        domain.ufl_cargo(),
+        data.mesh,
     )
     return dolfinx.fem.Form(cpp, ufcx_form, None, module)
 
@@ -724,8 +734,7 @@ def _joined_form(split: Split, entity_maps: list[Any], cache: Path) -> dolfinx.f
     arguments are the first piece's (the pieces carry UFL's analysis: the whole form is not
     walked again).
     """
-    lead = split.pieces[0][0]
-    (domain,) = list(lead.subdomain_data().keys())
+    lead = form_data(split.pieces[0][0])
     coefficients: list[Any] = []
     constants: list[Any] = []
     planned = []  # (type, id, kernel, w offset, c offset, entities, first coefficient, active)
@@ -755,7 +764,7 @@ def _joined_form(split: Split, entity_maps: list[Any], cache: Path) -> dolfinx.f
         c += sum(int(np.prod(k.ufl_shape)) for k in binding.constants)
     keep = _Keep([module for _, (_, module, _) in split.pieces])
     shifted = [(kernel, dw, dc) for _, _, kernel, dw, dc, *_ in planned if dw or dc]
-    comm = domain.ufl_cargo().comm
+    comm = lead.mesh.comm
     pointers = iter(nodal.shifted_kernels(shifted, comm, cache, keep) if shifted else [])
     integrals: dict[Any, list[Any]] = {}
     for kind, i, kernel, dw, dc, entities, first, active in planned:
@@ -768,13 +777,13 @@ def _joined_form(split: Split, entity_maps: list[Any], cache: Path) -> dolfinx.f
         if len({i for i, *_ in listed}) != len(listed):  # (pieces hold distinct types)
             raise RuntimeError(f"JIT: two pieces of a form integrate {kind.name} {listed[0][0]}")
     cpp = dolfinx.fem.forms.form_cpp_class(dolfinx.default_scalar_type)(
-        [a.ufl_function_space()._cpp_object for a in lead.arguments()],
+        [V._cpp_object for V in lead.spaces],
         {kind: sorted(listed, key=lambda x: x[0]) for kind, listed in integrals.items()},
         [f._cpp_object for f in coefficients],
         [k._cpp_object for k in constants],
         permutations,
         [m._cpp_object for m in entity_maps],
-        domain.ufl_cargo(),
+        lead.mesh,
     )
     joined = dolfinx.fem.Form(cpp, None, None, keep.modules)
     joined._fenicsbeam_keep = keep  # type: ignore[attr-defined]

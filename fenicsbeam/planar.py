@@ -902,12 +902,12 @@ class PlanarProblem(ChainProblem):
                 gauge.append(integrate(parts[0] * parts[1], self._dx_nodes(i)))
         if scene.joints:
             energy.append(self._joint_lagrangian())
-        self.other_energy: ufl.Form | None = sum_forms(energy)
+        self.other_energy = sum_forms(energy)
         total = sum_forms([*self.strain_energy, self.other_energy])
         assert total is not None
-        self.energy: ufl.Form = total
-        self.gauge: ufl.Form | None = sum_forms(gauge)
-        self.virtual_work: list[ufl.Form | None] = [None] * len(self.unknowns)
+        self.energy = total
+        self.gauge = sum_forms(gauge)
+        self.virtual_work = [None] * len(self.unknowns)
 
     def _joint_lagrangian(self) -> ufl.Form:
         """Constraints lambda . g, springs and joint-end loads, MODEL.md eqs. (12)-(37)."""
@@ -915,7 +915,7 @@ class PlanarProblem(ChainProblem):
         present = {name for pj in self._joints for name in pj.springs}
         has_loads = "joint loads" in self._terms
         total: list[ufl.Form | None] = []
-        for i, slot, a, b in self._joint_measure():
+        for i, slot, a, b in self._joints_integrated:
             gp, gc = self.groups[a], self.groups[b]
             data = {key: f("+") for key, f in self._slot_data[slot].items()}
             lam = self.multipliers[slot]("+")

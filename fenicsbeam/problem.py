@@ -181,11 +181,17 @@ def _pivot_axes(scene: Scene) -> dict[int, npt.NDArray[np.float64]]:
 
 
 class Derived:
-    """A group's attribute that no form of the model needs, made when first read.
+    """A group's attribute made when first read, with the others of its maker.
 
-    The fields written read them, or a user's energy; ``group.derived()`` makes them all
-    (UFL expressions), once per group, so a set-up that reads none builds none.
+    ``Derived()`` is made by ``group.derived()`` (what no form of the model needs: the
+    fields written read them, or a user's energy); ``Derived("kinematics")`` by
+    ``group.kinematics()``, the UFL kinematics the forms are written in (a set-up whose
+    forms come from a recipe, :mod:`fenicsbeam.recipe`, reads none). Each maker runs once
+    per group and returns a dict of UFL expressions by attribute name.
     """
+
+    def __init__(self, maker: str = "derived") -> None:
+        self.maker = maker
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
@@ -193,49 +199,73 @@ class Derived:
     def __get__(self, group: Any, owner: type | None = None) -> Any:
         if group is None:
             return self
-        made = group.__dict__.get("_derived")
+        made = group.__dict__.get(f"_{self.maker}")
         if made is None:
-            made = group.__dict__["_derived"] = group.derived()
+            made = group.__dict__[f"_{self.maker}"] = getattr(group, self.maker)()
         return made[self.name]
+
+
+class _Forms:
+    """A problem's UFL form attribute, made with the others by ``_define_forms`` when read.
+
+    A set-up whose DOLFINx forms come from a recipe (:mod:`fenicsbeam.recipe`) makes none.
+    """
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, problem: Any, owner: type | None = None) -> Any:
+        if problem is None:
+            return self
+        problem._define_forms()  # (sets them all on the instance, which then wins)
+        return problem.__dict__[self.name]
 
 
 @dataclass
 class BeamGroup:
     """The unknowns and UFL kinematics of one group of beams.
 
+    The UFL attributes (all but ``group``, ``W``, ``w``, ``reference`` and ``dx``) are made
+    when first read (:class:`Derived`).
+
     Attributes:
         group: its mesh and maps.
         W: space of (u, q, mu) on the group's mesh: Lagrange with 8 components per node.
         w: the unknown function.
         reference: reference position and frame fields.
-        u, q, r, mu: displacement, spatial rotation quaternion, position, gauge multiplier.
-        Lambda: current frame [d1, d2, d3], shape (3, 3) (:class:`Derived`).
-        Gamma, K: material strains, shape (3,).
-        n, m: spatial internal force and moment, shape (3,) (:class:`Derived`).
-        strain_energy_density: w of eq. (5), per unit reference length.
         dx: beam measure of this group (reduced Gauss; multiply by ``jac`` for ds).
+        kinematics: makes the UFL attributes below (once; :class:`Derived`).
+        u, q, r, mu: displacement, spatial rotation quaternion, position, gauge multiplier.
+        q_local: the unknowns' quaternion (vector part in the beam's basis ``B``).
+        Lambda: current frame [d1, d2, d3], shape (3, 3).
+        Gamma, K: material strains, shape (3,).
+        n, m: spatial internal force and moment, shape (3,).
+        strain_energy_density: w of eq. (5), per unit reference length.
+        test, dq: the test function of ``W`` and the variation of ``q``.
         strains: the pairs (stiffness, strain) of the six components of Gamma and K, as
             functions of any unknown of the space (``w = 1/2 sum C e^2``).
+        derived: makes ``Lambda``, ``n``, ``m`` (:class:`Derived`).
     """
 
     group: Group
     W: dolfinx.fem.FunctionSpace
     w: dolfinx.fem.Function
     reference: ReferenceFields
-    u: ufl.core.expr.Expr
-    q_local: ufl.core.expr.Expr
-    q: ufl.core.expr.Expr
-    r: ufl.core.expr.Expr
-    mu: ufl.core.expr.Expr
-    Gamma: ufl.core.expr.Expr
-    K: ufl.core.expr.Expr
-    strain_energy_density: ufl.core.expr.Expr
     dx: ufl.Measure
-    test: ufl.Argument
-    dq: ufl.core.expr.Expr
-    strains: Strains
-    derived: Callable[[], dict[str, ufl.core.expr.Expr]]  # Lambda, n, m (:class:`Derived`)
+    kinematics: Callable[[], dict[str, Any]]
 
+    u = Derived("kinematics")
+    q_local = Derived("kinematics")
+    q = Derived("kinematics")
+    r = Derived("kinematics")
+    mu = Derived("kinematics")
+    Gamma = Derived("kinematics")
+    K = Derived("kinematics")
+    strain_energy_density = Derived("kinematics")
+    test = Derived("kinematics")
+    dq = Derived("kinematics")
+    strains = Derived("kinematics")
+    derived = Derived("kinematics")
     Lambda = Derived()
     n = Derived()
     m = Derived()
@@ -335,12 +365,16 @@ class ChainProblem:
     _extra_energy: list[ufl.Form]
 
     bcs: list[dolfinx.fem.DirichletBC]
-    strain_energy: list[ufl.Form]
-    other_energy: ufl.Form | None
-    gauge: ufl.Form | None
-    #: per group, the gauge's multiplier and condition at the nodes (``None``: no gauge)
-    _gauge_parts: list[tuple[Any, Any] | None]
-    virtual_work: list[ufl.Form | None]
+    # the UFL forms of the model (``_define_forms``, when first read): the strain energy of
+    # each group, the rest of the energy, their sum, the gauge; per group, the gauge's
+    # multiplier and condition at the nodes (``None``: no gauge); per unknown block, the
+    # moments' virtual work
+    strain_energy = _Forms()
+    other_energy = _Forms()
+    energy = _Forms()
+    gauge = _Forms()
+    _gauge_parts = _Forms()
+    virtual_work = _Forms()
 
     def _node_state(self, beam: int, vertex: int) -> tuple[npt.NDArray[np.float64], ...]:
         """Position, rotation and frame at a vertex the rank owns (subclasses)."""
@@ -348,6 +382,14 @@ class ChainProblem:
 
     def _define_group(self, group: Group) -> Any:
         raise NotImplementedError
+
+    def structure(self) -> tuple[Any, ...] | None:
+        """The key of the problem's forms up to their data (:mod:`fenicsbeam.recipe`).
+
+        ``None``: no recipe (the planar problems: their half-angle chain rule wraps whole
+        forms' kernels). See :meth:`BeamProblem.structure`.
+        """
+        return None
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
         raise NotImplementedError
@@ -568,7 +610,7 @@ class ChainProblem:
         Gauss-Lobatto points are the nodes, where the gauge holds.
         """
         msh, bm = self.beam_mesh.mesh, self.beam_mesh
-        cell_tags = dolfinx.mesh.meshtags(
+        self._cell_tags = cell_tags = dolfinx.mesh.meshtags(
             msh, 1, np.arange(len(bm.cell_beam), dtype=np.int32), bm.cell_group()
         )
         degree = self.scene.solver.degree
@@ -583,11 +625,14 @@ class ChainProblem:
         self._ds = ufl.Measure("ds", domain=msh, subdomain_data=bm.facet_tags)
 
     def _define_unknowns_and_forms(self) -> None:
-        """Groups, joint multipliers, forms and boundary conditions, in that order."""
+        """Groups, joint multipliers, joint measure and boundary conditions, in that order.
+
+        The UFL forms are made when first read (:class:`_Forms`).
+        """
         self.groups = [self._define_group(g) for g in self.beam_mesh.groups]
         self.multipliers = self._define_joint_data()
         self._extra_energy = []
-        self._define_forms()
+        self._joints_integrated = self._joint_measure()
         self.bcs = self._define_supports()
         self.bcs += self._define_inactive_multipliers()
 
@@ -628,13 +673,10 @@ class ChainProblem:
                 lc = list(c2v.links(site.child_cell)).index(site.vertex)
                 items += [site.parent_cell, lp, site.child_cell, lc]
         ids = sorted(entities)
-        self._dS = ufl.Measure(
-            "dS",
-            domain=bm.mesh,
-            subdomain_data=[
-                (i, np.array(entities[key], dtype=np.int32)) for i, key in enumerate(ids)
-            ],
-        )
+        self._joint_entities = [
+            (i, np.array(entities[key], dtype=np.int32)) for i, key in enumerate(ids)
+        ]
+        self._dS = ufl.Measure("dS", domain=bm.mesh, subdomain_data=self._joint_entities)
         return [(i, *key) for i, key in enumerate(ids)]
 
     def spring_scale(self) -> float:
@@ -990,6 +1032,55 @@ class BeamProblem(ChainProblem):
         self._define_measures()
         self._define_unknowns_and_forms()
 
+    def structure(self) -> tuple[Any, ...] | None:
+        """What the forms' code reads of the scene besides the values it writes into data.
+
+        The key of :mod:`fenicsbeam.recipe`: two problems with equal structures have the
+        same forms up to their data, which :meth:`form_objects` names. Each item is a
+        decision of :meth:`_define_group`, :meth:`_define_forms`, :meth:`_joint_lagrangian`,
+        :meth:`jacobian` or the solver's: the solver's options (degree, tangent, path,
+        stability), the load terms, whether a beam has a pivot axis, the supports' and
+        joints' kinds, the spring laws present, the joints' integrals (slot, groups), the
+        groups and the mesh's geometry. ``None`` (no recipe) with a user's energy.
+        """
+        if self._extra_energy:
+            return None
+        scene, msh = self.scene, self.beam_mesh.mesh
+        present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
+        return (
+            type(self).__qualname__, repr(scene.solver), tuple(sorted(self._terms)),
+            self._has_pivot_axes, tuple(s.kind for s in scene.supports),
+            tuple(j.kind for j in scene.joints), tuple(sorted(present)),
+            tuple(self._joints_integrated), len(self.groups), len(self.multipliers),
+            tuple(g.group.entity_map is None for g in self.groups),
+            msh.geometry.cmaps[0].degree, msh.geometry.dim, msh.topology.cell_name(),
+        )  # fmt: skip
+
+    def form_objects(self) -> dict[str, Any]:
+        """The DOLFINx objects the forms take, by name (:mod:`fenicsbeam.recipe`).
+
+        Meshes, spaces, functions, constants and subdomain data: a problem of the same
+        :meth:`structure` has an object of each name, in the same role.
+        """
+        objects: dict[str, Any] = {
+            "mesh": self.beam_mesh.mesh._cpp_object, "cell_tags": self._cell_tags,
+            "facet_tags": self.beam_mesh.facet_tags, "joint_entities": self._joint_entities,
+            "tau": self.tau, "jac": self.jac, "load_factor": self.load_factor,
+            "zero": self._zero, "C_N": self.C_N, "C_M": self.C_M, "f": self.f, "B": self.B,
+            "point_force": self.point_force, "dead_moment": self.dead_moment,
+            "follower_moment": self.follower_moment, "pivot_stiffness": self.pivot_stiffness,
+        }  # fmt: skip
+        predictor = self.predictor
+        for i, g in enumerate(self.groups):
+            objects |= {f"W{i}": g.W, f"w{i}": g.w, f"r0_{i}": g.reference.r0}
+            objects |= {f"q0_{i}": g.reference.q0}
+        for i, (previous, step) in enumerate(zip(predictor.previous, predictor.step, strict=True)):
+            objects |= {f"previous{i}": previous, f"step{i}": step}
+        for k, (lam, data) in enumerate(zip(self.multipliers, self._slot_data, strict=True)):
+            objects |= {f"lambda{k}": lam, f"Lambda{k}": lam.function_space}
+            objects |= {f"{key}{k}": f for key, f in data.items()}
+        return objects
+
     # -- set-up ---------------------------------------------------------------------------
     def _define_data(self, pivot_axes: dict[int, npt.NDArray[np.float64]]) -> None:
         """Cellwise section data and loads, and vertex-valued point loads (all Functions)."""
@@ -1074,7 +1165,15 @@ class BeamProblem(ChainProblem):
         w = dolfinx.fem.Function(W, name=f"unknowns_{group.index}")
         w.x.array.reshape(-1, 8)[:, 3] = 1.0  # identity rotation
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
+        return BeamGroup(
+            group=group, W=W, w=w, reference=ref, dx=self._dx(group.index),
+            kinematics=lambda: self._group_kinematics(W, w, ref),
+        )  # fmt: skip
 
+    def _group_kinematics(
+        self, W: dolfinx.fem.FunctionSpace, w: dolfinx.fem.Function, ref: ReferenceFields
+    ) -> dict[str, Any]:
+        """The UFL attributes of a group's :class:`BeamGroup` (made when first read)."""
         u, q_local, mu = _split(w)
         Lambda0 = kin.rotation_matrix(ref.q0)
         q, r, R, Gamma, K = self._kinematics(ref, Lambda0, w)
@@ -1099,11 +1198,11 @@ class BeamProblem(ChainProblem):
         def strains(x: ufl.core.expr.Expr) -> list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]:
             return own if x is w else pairs(*self._kinematics(ref, Lambda0, x)[3:])
 
-        return BeamGroup(
-            group=group, W=W, w=w, reference=ref, u=u, q_local=q_local, q=q, r=r, mu=mu,
-            Gamma=Gamma, K=K, strain_energy_density=0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
-            dx=self._dx(group.index), test=v, dq=dq, strains=strains, derived=derived,
-        )  # fmt: skip
+        return {
+            "u": u, "q_local": q_local, "q": q, "r": r, "mu": mu, "Gamma": Gamma, "K": K,
+            "strain_energy_density": 0.5 * ufl.dot(Gamma, N) + 0.5 * ufl.dot(K, M),
+            "test": v, "dq": dq, "strains": strains, "derived": derived,
+        }  # fmt: skip
 
     def _global(self, q_local: ufl.core.expr.Expr) -> ufl.core.expr.Expr:
         """The quaternion (or its variation) of the unknowns' ``q_local``: vector part ``B q_v``.
@@ -1207,14 +1306,12 @@ class BeamProblem(ChainProblem):
                 work[i].append(integrate(lf * ufl.dot(self.follower_moment, spin), ds))
         if scene.joints:
             energy.append(self._joint_lagrangian(work))
-        self.other_energy: ufl.Form | None = sum_forms(energy)
+        self.other_energy = sum_forms(energy)
         total = sum_forms([*self.strain_energy, self.other_energy])
         assert total is not None
-        self.energy: ufl.Form = total
-        self.gauge: ufl.Form | None = sum_forms(gauge)
-        self.virtual_work: list[ufl.Form | None] = [sum_forms(w) for w in work] + [None] * len(
-            self.multipliers
-        )
+        self.energy = total
+        self.gauge = sum_forms(gauge)
+        self.virtual_work = [sum_forms(w) for w in work] + [None] * len(self.multipliers)
 
     def _joint_lagrangian(self, work: list[list[ufl.Form | None]]) -> ufl.Form:
         """Constraints lambda . g, springs Q and joint-vertex loads, MODEL.md eqs. (12)-(37)."""
@@ -1227,7 +1324,7 @@ class BeamProblem(ChainProblem):
         has_dead = "joint dead moment" in self._terms
         has_follower = "joint follower moment" in self._terms
         total: list[ufl.Form | None] = []
-        for i, slot, a, b in self._joint_measure():
+        for i, slot, a, b in self._joints_integrated:
             gp, gc = self.groups[a], self.groups[b]
             data = {key: f("+") for key, f in self._slot_data[slot].items()}
             lam = self.multipliers[slot]("+")

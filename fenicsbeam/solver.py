@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fenicsbeam import jit as jit_forms
-from fenicsbeam import nodal
+from fenicsbeam import nodal, recipe
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.assembly import Callbacks, create_matrix
 from fenicsbeam.joints import KINDS
@@ -142,51 +142,30 @@ class Solver:
         self.problem = problem
         opts = problem.scene.solver
         t0 = time.perf_counter()
-        F: Any = problem.residual()
-        J: Any = problem.jacobian(F)
         jit = jit_options()
         maps = problem.entity_maps
-        unknowns: Any = problem.unknowns
-        # the half-angle matrix's nodal-map term D: from the residual in y, or with "mip"
-        # from the residual of the predicted stresses (reduced.py)
-        F_D: Any = []
-        if problem.reduced:
-            F_D = problem.mip_residual(F) if problem.uses_mip else F
-        kind: str | None = "mpi"
-        if len(F) == 1:  # a single block: plain forms, block-sparse (node blocks)
-            F, J, unknowns, kind = F[0], J[0][0], unknowns[0], "baij"
-            F_D = F_D[0] if F_D else []
-        # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
-        # own, then the residuals, then the other blocks: their C compilers run side by
-        # side, and the last, smallest module leaves little compiling after the code
-        # generation (a cold three-link arm: 9.5 s against 10.3 s with one rest module)
-        single = kind != "mpi"
-        blocks = [J] if single else [J[i][i] for i in range(len(problem.groups))]
-        big = [b for b in blocks if b is not None]
-        rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
-        residuals = jit_forms.leaves(F)
-        blocks_left = [f for f in rest if all(f is not r for r in residuals)]
-        residuals += [f for f in jit_forms.leaves(F_D) if all(f is not r for r in residuals)]
-        parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
         comm = problem.beam_mesh.comm
-        # a chain's groups' forms, equal up to names (fenicsbeam.canonical), compiled once; in
-        # 3D the beams' integrals apart from the joints' (the planar chain rule takes whole
-        # forms)
-        twins = len(problem.groups) > 1
-        compiled = jit_forms.compiled_forms(
-            parts, jit, comm, twins=twins, split=not problem.reduced
-        )
-        if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
-            F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
-        self.F, self.J, F_D = jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
+        unknowns: Any = problem.unknowns
+        # a single block: plain forms, block-sparse (node blocks)
+        kind: str | None = "baij" if len(unknowns) == 1 else "mpi"
+        if kind == "baij":
+            unknowns = unknowns[0]
+        # a problem of a structure set up before: its forms from the recipe, without UFL
+        key = recipe.key(problem, jit)
+        found = recipe.find(key, comm)
+        F_D: Any = []
+        if found is not None and recipe.mode() != "check":
+            self.F, self.J = found.forms(problem, maps, cache_dir())
+            symmetric_tangent = found.symmetric_tangent
+        else:
+            self.F, self.J, F_D = self._forms(jit, found, key)
+            symmetric_tangent = problem.symmetric_tangent
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
         #: MUMPS factorises the Newton matrix as LDL^T (unless ``petsc_options`` say otherwise):
         #: a symmetric tangent (no 3D moments) in blocks (AIJ: MUMPS' LDL^T does not read
         #: BAIJ, a single group's matrix)
-        self.symmetric = (
-            kind == "mpi" and self.linear_solver == "mumps" and problem.symmetric_tangent
-        )
+        self.symmetric = kind == "mpi" and self.linear_solver == "mumps" and symmetric_tangent
         # tolerances: see _convergence_test, which replaces SNES's own test
         options: dict[str, Any] = {
             "snes_type": "newtonls",
@@ -241,6 +220,53 @@ class Solver:
         self.inertia = Inertia(problem.beam_mesh.comm) if opts.stability else None
         self._turn_limit = self._limit_turns()  # (installed by _load_path where needed)
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
+
+    def _forms(self, jit: dict[str, Any], found: recipe.Recipe | None, key: Any) -> Any:
+        """The DOLFINx residual, Newton matrix and half-angle D residual, through UFL.
+
+        With a ``found`` recipe (``FENICSBEAM_RECIPES=check``) the forms are checked against
+        it and made from it; else recorded as the recipe of ``key`` where it has one.
+        """
+        problem = self.problem
+        maps = problem.entity_maps
+        F: Any = problem.residual()
+        J: Any = problem.jacobian(F)
+        # the half-angle matrix's nodal-map term D: from the residual in y, or with "mip"
+        # from the residual of the predicted stresses (reduced.py)
+        F_D: Any = []
+        if problem.reduced:
+            F_D = problem.mip_residual(F) if problem.uses_mip else F
+        single = len(F) == 1
+        if single:  # a single block: plain forms
+            F, J = F[0], J[0][0]
+            F_D = F_D[0] if F_D else []
+        # the groups' diagonal Jacobian blocks (most of the code) each in a module of its
+        # own, then the residuals, then the other blocks: their C compilers run side by
+        # side, and the last, smallest module leaves little compiling after the code
+        # generation (a cold three-link arm: 9.5 s against 10.3 s with one rest module)
+        blocks = [J] if single else [J[i][i] for i in range(len(problem.groups))]
+        big = [b for b in blocks if b is not None]
+        rest = [f for f in jit_forms.leaves([F, J]) if all(f is not b for b in big)]
+        residuals = jit_forms.leaves(F)
+        blocks_left = [f for f in rest if all(f is not r for r in residuals)]
+        residuals += [f for f in jit_forms.leaves(F_D) if all(f is not r for r in residuals)]
+        parts = [p for p in [*([b] for b in big), residuals, blocks_left] if p]
+        comm = problem.beam_mesh.comm
+        # a chain's groups' forms, equal up to names (fenicsbeam.canonical), compiled once; in
+        # 3D the beams' integrals apart from the joints' (the planar chain rule takes whole
+        # forms)
+        twins = len(problem.groups) > 1
+        compiled = jit_forms.compiled_forms(
+            parts, jit, comm, twins=twins, split=not problem.reduced
+        )
+        if found is not None:
+            recipe.check(found, problem, [F, J], compiled)
+            return [*found.forms(problem, maps, cache_dir()), F_D]
+        if key is not None and not problem.reduced:
+            recipe.record(key, problem, [F, J], compiled)
+        if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
+            F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
+        return jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
 
     def _group_ranges(self) -> list[tuple[int, int]]:
         """The groups' owned parts of Newton's vectors (local array ranges)."""

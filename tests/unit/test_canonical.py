@@ -161,6 +161,7 @@ def test_a_twin_computes_what_its_own_module_does(name: str, kind: str, monkeypa
     the other its child; in 3D its forms are joined from pieces): the residual and Newton
     matrix made with one module per pair of twins are those made with every form's own
     module, to the last bit, at a state off the reference one."""
+    monkeypatch.setenv("FENICSBEAM_RECIPES", "off")  # (the second solver takes other modules)
     problem = PROBLEMS[kind](SCENES[name]())
     shared = Solver(problem)
     _without_labels(monkeypatch)
