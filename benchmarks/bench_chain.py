@@ -12,7 +12,8 @@ ranks too). ``--worker N`` runs one chain in this process and prints its JSON (w
 
 Each (N, ranks) runs in its own process, serially or under ``.venv/bin/mpiexec -n 2``, best of
 ``--repeat`` set-ups and solves: set-up (``discretise``, as ``solve`` does: the planar check,
-mesh, spaces, forms from the warm JIT cache, SNES), solve, Newton iterations, time per
+mesh, spaces, forms from the warm JIT cache, SNES; the first run's through UFL, the later
+runs' from its recipe, ``fenicsbeam.recipe``), solve, Newton iterations, time per
 iteration and inside it (PETSc events, slowest rank) residual and Jacobian assembly, LU
 factorisation and triangular solves, the Newton matrix's stored entries and MUMPS'
 factorisation flops (RINFOG(1)), and the peak memory of each rank.

@@ -6,7 +6,8 @@ Run (warm JIT cache; about 1 min on a 2-core machine)::
 
 For each scene of ``meshes/`` (or those given), in its own process (under
 ``.venv/bin/mpiexec -n R`` with ``--ranks R``), best of ``--repeat`` set-ups
-(``discretise`` + ``Solver``) and solves: the Newton iterations (+ those of failed
+(``discretise`` + ``Solver``; the first through UFL, the later ones from its recipe,
+``fenicsbeam.recipe``) and solves: the Newton iterations (+ those of failed
 attempts), the time per iteration,
 the factorisation the solver chose (``Solver.symmetric``: MUMPS' LDL^T for a symmetric
 Newton matrix in blocks; LU otherwise; PETSc's block LU for one group) and the same solve

@@ -24,7 +24,9 @@ Error = |tip - reference| / L, with L the total reference length.
 
 Every configuration runs in its own subprocess (its peak memory is its own), best of
 ``--repeat`` (3) runs: warm set-up (``discretise`` + ``Solver``, the formulation ``solve``
-would take, forms from the warm cache),
+would take, forms from the warm cache; the first run's through UFL, the later runs' from
+its recipe, ``fenicsbeam.recipe``, as a sweep's second problem would be; a second table per
+case times our first runs instead),
 solve, and inside the solve PETSc's events: residual assembly (SNESFunctionEval), Jacobian
 assembly (SNESJacobianEval), LU factorisation (PCSetUp) and triangular solves (KSPSolve).
 The cold JIT of a form set (case, degree: each case at P2 by default, ``--jit all`` for
@@ -343,6 +345,7 @@ def worker(case: str, degree: int, elements: int, repeat: int) -> dict[str, Any]
         "setup": min(r["setup"] for r in runs),
         "compile": min(r["compile"] for r in runs),
         "setup_first": runs[0]["setup"],
+        "solve_first": runs[0]["solve"],
         "solve_runs": [r["solve"] for r in runs],
         "rss_start": rss_start,
         "rss_peak": peak_rss_mb(),
@@ -531,6 +534,8 @@ def tables(
             )  # fmt: skip
         )
         out.append("\n" + equal_error_table(case, mine, peers))
+        if all("solve_first" in r for r in mine):
+            out.append("\n" + equal_error_table(case, mine, peers, first=True))
     if cold:
         out.append("\n### Cold JIT (empty cache), per form set\n")
         warm = {(r["case"], r["degree"]): r["compile"] for r in rows}
@@ -551,12 +556,19 @@ def tables(
     return "\n".join(out)
 
 
-def equal_error_table(case: str, mine: list[dict[str, Any]], peers: list[dict[str, Any]]) -> str:
-    """Time to reach each target error (``interpolate_time``), per degree and peer."""
+def equal_error_table(
+    case: str, mine: list[dict[str, Any]], peers: list[dict[str, Any]], first: bool = False
+) -> str:
+    """Time to reach each target error (``interpolate_time``), per degree and peer.
+
+    Ours: the best set-up and solve of the runs (the later runs' set-ups from the first's
+    recipe, ``fenicsbeam.recipe``), or with ``first`` the first run's (its set-up through
+    UFL, the first solve in the process); the peers' best either way.
+    """
     curves: dict[str, tuple[list[float], list[float]]] = {}
     for r in mine:
         t, e = curves.setdefault(f"P{r['degree']}", ([], []))
-        t.append(r["setup"] + r["solve"])
+        t.append(r["setup_first"] + r["solve_first"] if first else r["setup"] + r["solve"])
         e.append(r["error"])
     ours = list(curves)
     for p in sorted(peers, key=lambda p: p["elements"]):
@@ -575,9 +587,14 @@ def equal_error_table(case: str, mine: list[dict[str, Any]], peers: list[dict[st
         row = [f"{target:.0e}", *(_fmt(times[k], ".3g") for k in curves), best or "—"]
         row += [_fmt(times[k] / finite[best], ".3g") if best else "—" for k in others]
         table.append(row)
+    which = (
+        "our first run in its process: the set-up through UFL"
+        if first
+        else "our best run: the set-up from the first run's recipe"
+    )
     return (
-        "Time (warm set-up + solve, s) to reach each error (the least time of a run at or "
-        "below it, or interpolated in log-log between two runs that bracket it):\n\n"
+        f"Time (warm set-up + solve, s; {which}) to reach each error (the least time of a run "
+        "at or below it, or interpolated in log-log between two runs that bracket it):\n\n"
         + markdown_table(headers, table)
     )
 

@@ -30,7 +30,7 @@ import shutil
 import subprocess
 import sysconfig
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,7 @@ import numpy as np
 import ufl
 from dolfinx.fem.forms import form_cpp_class
 
-from .canonical import Binding, Compiled, integration_domains
+from .canonical import Binding, Compiled, FormData, form_data, integration_domains
 
 __all__ = ["chain_rule_forms", "is_mapped", "shifted_kernels"]
 
@@ -356,7 +356,7 @@ class _Plan:
     packed coefficient data.
     """
 
-    form: ufl.Form
+    form: ufl.Form | FormData
     ufcx_form: Any
     module: Any
     specs: list[_Arg]
@@ -395,19 +395,20 @@ def _mapped_group(
     )
 
 
-def is_mapped(form: ufl.Form, x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function]) -> bool:
+def is_mapped(
+    form: ufl.Form | FormData, x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function]
+) -> bool:
     """Some argument of ``form`` is a mapped group's (its form on x is the chain rule)."""
-    return any(_mapped_group(a.ufl_function_space(), x, y) for a in form.arguments())
+    return any(_mapped_group(V, x, y) for V in form_data(form).spaces)
 
 
 def _plan(
-    form: ufl.Form, compiled: dict[int, Compiled],
+    form: ufl.Form | FormData, compiled: dict[int, Compiled],
     x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function],
 ) -> _Plan:  # fmt: skip
     ufcx_form, module, binding = compiled[id(form)]
     specs = []
-    for a in form.arguments():
-        V4 = a.ufl_function_space()
+    for V4 in form_data(form).spaces:
         nodes, bs4 = _layout(V4)
         pair = _mapped_group(V4, x, y)
         if pair is None:
@@ -465,9 +466,8 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
 
 def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfinx.fem.Form:
     """The DOLFINx form on x (what :func:`dolfinx.fem.form` does, from the y form's data)."""
-    form = plan.form
-    (domain,) = list(form.subdomain_data().keys())
-    subdomains = integration_domains(form, ufcx_form, plan.binding)
+    data = form_data(plan.form)
+    subdomains = integration_domains(data, ufcx_form, plan.binding)
     ffi = plan.module.ffi
     cpp = form_cpp_class(dolfinx.default_scalar_type)(
         [ffi.cast("uintptr_t", ffi.addressof(ufcx_form))],
@@ -476,13 +476,13 @@ def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfin
         [c._cpp_object for c in plan.binding.constants],
         subdomains,
         [m._cpp_object for m in entity_maps],
-        domain.ufl_cargo(),
+        data.mesh,
     )
     return dolfinx.fem.Form(cpp, ufcx_form, None, plan.module)
 
 
 def chain_rule_forms(
-    forms: list[ufl.Form],
+    forms: Sequence[ufl.Form | FormData],
     compiled: dict[int, Compiled],
     x: list[dolfinx.fem.Function],
     y: list[dolfinx.fem.Function],
@@ -493,7 +493,8 @@ def chain_rule_forms(
     """The forms on x of the y ``forms``: their integrals with T_e applied.
 
     Args:
-        forms: compiled forms in y with an argument of a mapped group (:func:`is_mapped`).
+        forms: compiled forms in y with an argument of a mapped group (:func:`is_mapped`),
+            or their :class:`.canonical.FormData` (a recipe's, :mod:`fenicsbeam.recipe`).
         compiled: ``id`` of each form -> its compiled code (UFCx form, module, binding).
         x: Newton's unknown functions, per block.
         y: the forms' functions, per block (``x``'s own where there is no map).

@@ -91,7 +91,6 @@ from fenicsbeam.problem import (
     ChainProblem,
     Derived,
     JointState,
-    Strains,
     StressPredictor,
     _pivot_axes,
     sum_forms,
@@ -526,7 +525,9 @@ class PlanarGroup:
     meaning and shapes of :class:`~fenicsbeam.problem.BeamGroup`'s, in global coordinates.
     The planar forms do not use them: they are made (UFL expressions) when first read
     (:class:`~fenicsbeam.problem.Derived`), by the fields written or a user's energy, not by
-    every set-up.
+    every set-up. The planar kinematics (``u_plane``, ``theta``, ``strain_energy_density``,
+    ``test``, ``strains``) are made when the forms first read them, which a set-up from a
+    recipe does not (:mod:`fenicsbeam.recipe`).
 
     Attributes:
         group: its mesh and maps.
@@ -557,15 +558,16 @@ class PlanarGroup:
     w: dolfinx.fem.Function
     reference: ReferenceFields
     rho0: dolfinx.fem.Function
-    u_plane: ufl.core.expr.Expr
-    theta: ufl.core.expr.Expr
-    strain_energy_density: ufl.core.expr.Expr
     dx: ufl.Measure
-    test: ufl.Argument
-    strains: Strains
     unknown: dolfinx.fem.Function
-    derived: Callable[[], dict[str, ufl.core.expr.Expr]]  # the 3D quantities (:class:`Derived`)
+    kinematics: Callable[[], dict[str, Any]]  # the UFL attributes below (:class:`Derived`)
 
+    u_plane = Derived("kinematics")
+    theta = Derived("kinematics")
+    strain_energy_density = Derived("kinematics")
+    test = Derived("kinematics")
+    strains = Derived("kinematics")
+    derived = Derived("kinematics")  # makes the 3D quantities
     u = Derived()
     r = Derived()
     q = Derived()
@@ -636,6 +638,49 @@ class PlanarProblem(ChainProblem):
         self._define_data()
         self._define_measures()
         self._define_unknowns_and_forms()
+
+    def structure(self) -> tuple[Any, ...] | None:
+        """What the forms' code reads of the scene besides the values it writes into data.
+
+        The key of :mod:`fenicsbeam.recipe`, as :meth:`.BeamProblem.structure`'s: the
+        solver's options, the rotation representation, the load terms, the supports' and
+        joints' kinds, the spring laws present, the joints' integrals, the groups and the
+        mesh's geometry. The plane is data (constants). ``None`` with a user's energy.
+        """
+        if self._extra_energy:
+            return None
+        scene, msh = self.scene, self.beam_mesh.mesh
+        present = {name for pj in self._joints for name in pj.springs}
+        return (
+            type(self).__qualname__, repr(scene.solver), self.rotation,
+            tuple(sorted(self._terms)), tuple(s.kind for s in scene.supports),
+            tuple(j.kind for j in scene.joints), tuple(sorted(present)),
+            tuple(self._joints_integrated), len(self.groups), len(self.multipliers),
+            tuple(g.group.entity_map is None for g in self.groups),
+            msh.geometry.cmaps[0].degree, msh.geometry.dim, msh.topology.cell_name(),
+        )  # fmt: skip
+
+    def form_objects(self) -> dict[str, Any]:
+        """The DOLFINx objects the forms take, by name (:mod:`fenicsbeam.recipe`)."""
+        objects: dict[str, Any] = {
+            "mesh": self.beam_mesh.mesh._cpp_object, "cell_tags": self._cell_tags,
+            "facet_tags": self.beam_mesh.facet_tags, "joint_entities": self._joint_entities,
+            "tau": self.tau, "jac": self.jac, "load_factor": self.load_factor,
+            "zero": self._zero, "E": self._E, "Et": self._Et, "normal": self._normal,
+            "C": self.C, "nu": self.nu, "f": self.f, "point_force": self.point_force,
+            "point_moment": self.point_moment, "pivot_stiffness": self.pivot_stiffness,
+        }  # fmt: skip
+        predictor = self.predictor
+        for i, g in enumerate(self.groups):
+            objects |= {f"W{i}": g.W, f"w{i}": g.w, f"r0_{i}": g.reference.r0}
+            objects |= {f"q0_{i}": g.reference.q0, f"rho0_{i}": g.rho0}
+            objects |= {f"x{i}": g.unknown, f"X{i}": g.unknown.function_space}
+        for i, (previous, step) in enumerate(zip(predictor.previous, predictor.step, strict=True)):
+            objects |= {f"previous{i}": previous, f"step{i}": step}
+        for k, (lam, data) in enumerate(zip(self.multipliers, self._slot_data, strict=True)):
+            objects |= {f"lambda{k}": lam, f"Lambda{k}": lam.function_space}
+            objects |= {f"{key}{k}": f for key, f in data.items()}
+        return objects
 
     # -- set-up ---------------------------------------------------------------------------
     def _define_data(self) -> None:
@@ -779,7 +824,17 @@ class PlanarProblem(ChainProblem):
             unknown = dolfinx.fem.Function(W3, name=f"nodal_unknowns_{group.index}")
         ref = ReferenceFields.create(self.beam_mesh, group, degree)
         rho0 = self._reference_half_angles(ref, degree)
+        return PlanarGroup(
+            group=group, W=W, w=w, reference=ref, rho0=rho0, dx=self._dx(group.index),
+            unknown=unknown, kinematics=lambda: self._group_kinematics(W, w, ref, rho0),
+        )  # fmt: skip
 
+    def _group_kinematics(
+        self, W: dolfinx.fem.FunctionSpace, w: dolfinx.fem.Function, ref: ReferenceFields,
+        rho0: dolfinx.fem.Function,
+    ) -> dict[str, Any]:  # fmt: skip
+        """The UFL attributes of a group's :class:`PlanarGroup` (made when first read)."""
+        rot = self._rot
         u2 = ufl.as_vector([w[0], w[1]])
         c0, s0 = rho0[0], rho0[1]
         t0 = ufl.as_vector([c0**2 - s0**2, 2 * c0 * s0]) / (c0**2 + s0**2)
@@ -833,11 +888,10 @@ class PlanarProblem(ChainProblem):
                 "n": force, "m": C[2] * kappa * n3,
             }  # fmt: skip
 
-        return PlanarGroup(
-            group=group, W=W, w=w, reference=ref, rho0=rho0, u_plane=u2, theta=theta,
-            strain_energy_density=w_density, dx=self._dx(group.index), test=ufl.TestFunction(W),
-            strains=strains, unknown=unknown, derived=derived,
-        )  # fmt: skip
+        return {
+            "u_plane": u2, "theta": theta, "strain_energy_density": w_density,
+            "test": ufl.TestFunction(W), "strains": strains, "derived": derived,
+        }  # fmt: skip
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
         """Per slot: the multipliers and the joints' axes, springs, offsets and loads."""

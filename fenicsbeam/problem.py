@@ -386,8 +386,7 @@ class ChainProblem:
     def structure(self) -> tuple[Any, ...] | None:
         """The key of the problem's forms up to their data (:mod:`fenicsbeam.recipe`).
 
-        ``None``: no recipe (the planar problems: their half-angle chain rule wraps whole
-        forms' kernels). See :meth:`BeamProblem.structure`.
+        ``None``: no recipe. See :meth:`BeamProblem.structure`.
         """
         return None
 

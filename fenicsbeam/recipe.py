@@ -20,8 +20,9 @@ bind a wrong form. So ``FENICSBEAM_RECIPES=check`` (the test suite's setting: ev
 second set-up of a structure is checked) makes the UFL forms and their code anyway, raises
 where they are not the recipe's (other UFCx forms, other names or order of the data, another
 Newton matrix symmetry), then makes the DOLFINx forms from the recipe.
-``FENICSBEAM_RECIPES=off`` records and uses none. The planar problems have none yet
-(``structure`` is ``None``): their half-angle chain rule wraps whole forms' kernels.
+``FENICSBEAM_RECIPES=off`` records and uses none. A planar half-angle problem's residual
+and Newton matrix are its recorded forms' kernels with the chain rule applied
+(:func:`.nodal.chain_rule_forms`), as through UFL.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from mpi4py import MPI
 
 import ufl
 
+from . import nodal
 from .canonical import Binding, Compiled, FormData, Split, form_data
 from .jit import create_form
 
@@ -155,25 +157,54 @@ class Recipe:
     plans: Any
     symmetric_tangent: bool
 
-    def forms(self, problem: Any, entity_maps: list[Any], cache: Path) -> Any:
-        """The DOLFINx forms of ``problem`` (of this recipe's structure), nested as the plans.
+    def forms(self, problem: Any, entity_maps: list[Any], cache: Path) -> tuple[Any, ...]:
+        """The DOLFINx forms of ``problem``, a problem of this recipe's structure (collective).
 
-        ``cache``: the JIT cache's folder (the shift wrappers' library of split forms).
+        The residual, the Newton matrix and the half-angle D residual, nested as the plans,
+        and what must outlive them: a planar half-angle problem's residual and matrix on
+        Newton's unknowns by the chain rule (:func:`.nodal.chain_rule_forms`, whose wrappers
+        are returned last; ``None`` elsewhere). ``cache``: the JIT cache's folder (the
+        wrappers' libraries).
         """
         objects = problem.form_objects()
 
-        def make(plan: Any) -> Any:
+        def made(plan: Any) -> Any:  # (nested lists; a leaf: the plan and its pieces made)
             if isinstance(plan, list):
-                return [make(p) for p in plan]
-            if plan is None:
+                return [made(p) for p in plan]
+            return None if plan is None else (plan, [p.make(objects) for p in plan.pieces])
+
+        F, J, F_D = (made(p) for p in self.plans)
+        wrapped = None
+        if problem.reduced:  # (whole forms: the planar problems' are not split)
+            x, y = problem.unknowns, problem.form_unknowns
+            mapped = [m[1][0] for m in _leaves([F, J]) if nodal.is_mapped(m[1][0][0], x, y)]
+            comm = problem.beam_mesh.comm
+            wrapped = nodal.chain_rule_forms(
+                [d for d, _ in mapped], {id(d): c for d, c in mapped}, x, y, entity_maps, comm,
+                cache,
+            )  # fmt: skip
+
+        def create(m: Any, on_x: bool) -> Any:
+            if isinstance(m, list):
+                return [create(g, on_x) for g in m]
+            if m is None:
                 return None
-            made = [p.make(objects) for p in plan.pieces]
+            plan, pieces = m
             if plan.split:
-                return create_form(made[0][0], Split(made), entity_maps, cache)  # type: ignore[arg-type]
-            ((data, code),) = made
+                return create_form(pieces[0][0], Split(pieces), entity_maps, cache)
+            ((data, code),) = pieces
+            if on_x and wrapped is not None and id(data) in wrapped.forms:
+                return wrapped.forms[id(data)]
             return create_form(data, code, entity_maps, cache)
 
-        return make(self.plans)
+        return create(F, True), create(J, True), create(F_D, False), wrapped
+
+
+def _leaves(nested: Any) -> list[Any]:
+    """The leaves of nested lists, ``None`` left out."""
+    if isinstance(nested, list):
+        return [leaf for item in nested for leaf in _leaves(item)]
+    return [] if nested is None else [nested]
 
 
 def key(problem: Any, jit: dict[str, Any]) -> tuple[Any, ...] | None:

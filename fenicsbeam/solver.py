@@ -155,7 +155,7 @@ class Solver:
         found = recipe.find(key, comm)
         F_D: Any = []
         if found is not None and recipe.mode() != "check":
-            self.F, self.J = found.forms(problem, maps, cache_dir())
+            self.F, self.J, F_D, self._chain_rule = found.forms(problem, maps, cache_dir())
             symmetric_tangent = found.symmetric_tangent
         else:
             self.F, self.J, F_D = self._forms(jit, found, key)
@@ -260,10 +260,11 @@ class Solver:
             parts, jit, comm, twins=twins, split=not problem.reduced
         )
         if found is not None:
-            recipe.check(found, problem, [F, J], compiled)
-            return [*found.forms(problem, maps, cache_dir()), F_D]
-        if key is not None and not problem.reduced:
-            recipe.record(key, problem, [F, J], compiled)
+            recipe.check(found, problem, [F, J, F_D], compiled)
+            *made, self._chain_rule = found.forms(problem, maps, cache_dir())
+            return made
+        if key is not None:
+            recipe.record(key, problem, [F, J, F_D], compiled)
         if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
             F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
         return jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)

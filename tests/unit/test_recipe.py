@@ -19,15 +19,20 @@ from fenicsbeam.solver import Solver, discretise
 
 MESHES = Path(__file__).resolve().parents[2] / "meshes"
 
-#: 3D scenes of the demos: a single group (bend, helix roll-up from a mesh file), chains of
-#: two groups with revolute, rigid, prismatic and cylindrical joints, springs, a pivot
-#: support with its axis, distributed loads and joint loads
-SCENES = ["bend45", "helix_rollup", "report_chain", "lee_frame", "prismatic_cylindrical"]
+#: Scenes of the demos, in 3D: a single group (bend, helix roll-up from a mesh file), chains
+#: of two groups with revolute, rigid, prismatic and cylindrical joints, springs, a pivot
+#: support with its axis, distributed loads and joint loads; planar: a beam on a pivot
+#: (half-angle), a chain of three links with springs (half-angle, and quaternion)
+SCENES = [
+    ("bend45", "3d"), ("helix_rollup", "3d"), ("report_chain", "3d"), ("lee_frame", "3d"),
+    ("prismatic_cylindrical", "3d"), ("foundation", "planar"), ("three_link_arm", "planar"),
+    ("three_link_arm", "planar-quaternion"),
+]  # fmt: skip
 
 
-def _scene(name: str) -> fenicsbeam.Scene:
+def _scene(name: str, formulation: str = "3d") -> fenicsbeam.Scene:
     s = fenicsbeam.load_scene(MESHES / f"{name}.toml")
-    return dataclasses.replace(s, solver=dataclasses.replace(s.solver, formulation="3d"))
+    return dataclasses.replace(s, solver=dataclasses.replace(s.solver, formulation=formulation))
 
 
 def _other_numbers(s: fenicsbeam.Scene) -> fenicsbeam.Scene:
@@ -84,12 +89,12 @@ def recipes(monkeypatch):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("name", SCENES)
-def test_forms_of_a_recipe_are_ufl_s(name, recipes, monkeypatch):
+@pytest.mark.parametrize(("name", "formulation"), SCENES)
+def test_forms_of_a_recipe_are_ufl_s(name, formulation, recipes, monkeypatch):
     """A problem of a recorded structure, other numbers: no UFL form or kinematics made, and
     the residual, the Newton matrix and the solution equal to the last bit those of its UFL
-    forms."""
-    s = _scene(name)
+    forms (planar half-angle: with the chain rule; on 2 ranks the solution to 1e-10)."""
+    s = _scene(name, formulation)
     Solver(discretise(s))  # (records)
     assert len(recipes) == 1
     other = _other_numbers(s)
@@ -100,18 +105,23 @@ def test_forms_of_a_recipe_are_ufl_s(name, recipes, monkeypatch):
     monkeypatch.setenv("FENICSBEAM_RECIPES", "off")
     through_ufl = Solver(discretise(other))
     assert from_recipe.symmetric == through_ufl.symmetric
-    if name in ("bend45", "report_chain"):
-        for solver in (from_recipe, through_ufl):
-            assert solver.solve().converged
-        tip = from_recipe.problem.end_state(s.beams[-1].name, "end")[0]
-        tip_ref = through_ufl.problem.end_state(s.beams[-1].name, "end")[0]
-        assert np.array_equal(tip, tip_ref)
     b, A = _assembled(from_recipe)
     b_ref, A_ref = _assembled(through_ufl)
     assert np.linalg.norm(b) > 0
     assert np.array_equal(b, b_ref)
     for part, part_ref in zip(A, A_ref, strict=True):
         assert np.array_equal(part, part_ref)
+    if name in ("bend45", "report_chain", "three_link_arm"):
+        tips = []
+        for way in ("on", "off"):  # (new problems: the ones above are off the reference state)
+            monkeypatch.setenv("FENICSBEAM_RECIPES", way)
+            solver = Solver(discretise(other))
+            assert solver.solve().converged
+            tips.append(solver.problem.end_state(s.beams[-1].name, "end")[0])
+        if MPI.COMM_WORLD.size == 1:
+            assert np.array_equal(*tips)
+        else:  # (MUMPS' parallel factorisation need not repeat its round-off)
+            assert np.allclose(*tips, rtol=1e-10, atol=0)
 
 
 def test_output_reads_ufl_made_when_first_read(recipes):
@@ -187,6 +197,18 @@ def test_structure_keeps_decisions_and_drops_numbers():
     }
     for what, scene in decisions.items():
         assert _structure(scene) != same, what
+    arm = _scene("three_link_arm", "planar")
+    planar = _structure(arm)
+    assert _structure(_other_numbers(arm)) == planar
+    pivot = dataclasses.replace(arm.supports[0], kind="clamp")
+    for what, scene in {
+        "quaternions": _scene("three_link_arm", "planar-quaternion"),
+        "a clamp": dataclasses.replace(arm, supports=(pivot,)),
+        "no distributed force": dataclasses.replace(
+            arm, beams=tuple(dataclasses.replace(b, force_per_length=(0, 0, 0)) for b in arm.beams)
+        ),
+    }.items():
+        assert _structure(scene) != planar, what
 
 
 def test_no_recipe_with_an_energy_of_the_user_s(recipes):
