@@ -16,8 +16,8 @@ arc length: the exact tangent). Phases:
 * planar check: whether the scene is planar (``discretise``'s ``is_planar``) and its plane;
 * mesh: the parent mesh, groups, submeshes, joint sites (``create_beam_mesh``), chords;
 * reference fields: the interpolated reference geometry (``ReferenceFields.create``);
-* spaces and kinematics: spaces, unknowns and the UFL kinematics of each group (in 3D made
-  when the forms first read them);
+* spaces and kinematics: spaces, unknowns and the UFL kinematics of each group (made when
+  the forms first read them);
 * checks, data, supports: the scene's checks, load and stiffness fields, joint data,
   Dirichlet conditions;
 * forms (UFL): the energies, the residual, the Newton matrix and the "mip" residual as UFL
@@ -129,7 +129,7 @@ def instrument(timer: PhaseTimer) -> None:
         timer.wrap(cls, "__init__", "checks, data, supports")  # what its phases leave
         timer.wrap(cls, "_define_group", "spaces and kinematics")
         timer.wrap(cls, "_define_forms", "forms (UFL)")
-    timer.wrap(problem.BeamProblem, "_group_kinematics", "spaces and kinematics")  # (when read)
+        timer.wrap(cls, "_group_kinematics", "spaces and kinematics")  # (made when read)
     for name in ("residual", "jacobian", "mip_residual"):
         timer.wrap(problem.ChainProblem, name, "forms (UFL)")
     timer.wrap(ufl.form.Form, "_compute_signature", "signatures, keys (UFL)")

@@ -562,8 +562,9 @@ def equal_error_table(
     """Time to reach each target error (``interpolate_time``), per degree and peer.
 
     Ours: the best set-up and solve of the runs (the later runs' set-ups from the first's
-    recipe, ``fenicsbeam.recipe``), or with ``first`` the first run's (its set-up through
-    UFL, the first solve in the process); the peers' best either way.
+    recipe, ``fenicsbeam.recipe``), or with ``first`` the first run's (the process's first:
+    its set-up loads the modules and goes through UFL, its solve is the first); the peers'
+    best either way.
     """
     curves: dict[str, tuple[list[float], list[float]]] = {}
     for r in mine:
@@ -588,7 +589,7 @@ def equal_error_table(
         row += [_fmt(times[k] / finite[best], ".3g") if best else "—" for k in others]
         table.append(row)
     which = (
-        "our first run in its process: the set-up through UFL"
+        "our first run in its process: the modules loaded, first uses, the set-up through UFL"
         if first
         else "our best run: the set-up from the first run's recipe"
     )
