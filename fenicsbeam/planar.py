@@ -645,9 +645,10 @@ class PlanarProblem(ChainProblem):
         The key of :mod:`fenicsbeam.recipe`, as :meth:`.BeamProblem.structure`'s: the
         solver's options, the rotation representation, the load terms, the supports' and
         joints' kinds, the spring laws present, the joints' integrals, the groups and the
-        mesh's geometry. The plane is data (constants). ``None`` with a user's energy.
+        mesh's geometry. The plane is data (constants). ``None`` with a user's energy or
+        forms made already.
         """
-        if self._extra_energy:
+        if self._own_forms():
             return None
         scene, msh = self.scene, self.beam_mesh.mesh
         present = {name for pj in self._joints for name in pj.springs}

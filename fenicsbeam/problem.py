@@ -206,9 +206,10 @@ class Derived:
 
 
 class _Forms:
-    """A problem's UFL form attribute, made with the others by ``_define_forms`` when read.
+    """A problem's UFL form attribute, made with the others when first read or set.
 
-    A set-up whose DOLFINx forms come from a recipe (:mod:`fenicsbeam.recipe`) makes none.
+    ``_define_forms`` makes them all; a value set replaces the one made. A set-up whose
+    DOLFINx forms come from a recipe (:mod:`fenicsbeam.recipe`) makes none.
     """
 
     def __set_name__(self, owner: type, name: str) -> None:
@@ -217,8 +218,20 @@ class _Forms:
     def __get__(self, problem: Any, owner: type | None = None) -> Any:
         if problem is None:
             return self
-        problem._define_forms()  # (sets them all on the instance, which then wins)
-        return problem.__dict__[self.name]
+        made = problem.__dict__
+        if "_forms_made" not in made:
+            made["_forms_made"] = True  # (before: its assignments are then plain)
+            try:
+                problem._define_forms()
+            except BaseException:
+                del made["_forms_made"]
+                raise
+        return made[self.name]
+
+    def __set__(self, problem: Any, value: Any) -> None:
+        if "_forms_made" not in problem.__dict__:
+            self.__get__(problem)  # (made first, so that making them does not undo this)
+        problem.__dict__[self.name] = value
 
 
 @dataclass
@@ -389,6 +402,14 @@ class ChainProblem:
         ``None``: no recipe. See :meth:`BeamProblem.structure`.
         """
         return None
+
+    def _own_forms(self) -> bool:
+        """Forms a recipe would not hold: a user's energy, or the UFL forms made already.
+
+        Read, or replaced, before the solver: the solver then takes them as they are
+        (:class:`_Forms`).
+        """
+        return bool(self._extra_energy) or "_forms_made" in self.__dict__
 
     def _define_joint_data(self) -> list[dolfinx.fem.Function]:
         raise NotImplementedError
@@ -1040,9 +1061,10 @@ class BeamProblem(ChainProblem):
         :meth:`jacobian` or the solver's: the solver's options (degree, tangent, path,
         stability), the load terms, whether a beam has a pivot axis, the supports' and
         joints' kinds, the spring laws present, the joints' integrals (slot, groups), the
-        groups and the mesh's geometry. ``None`` (no recipe) with a user's energy.
+        groups and the mesh's geometry. ``None`` (no recipe) with a user's energy or forms
+        made already (:meth:`_own_forms`).
         """
-        if self._extra_energy:
+        if self._own_forms():
             return None
         scene, msh = self.scene, self.beam_mesh.mesh
         present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}

@@ -100,7 +100,7 @@ def test_forms_of_a_recipe_are_ufl_s(name, formulation, recipes, monkeypatch):
     other = _other_numbers(s)
     problem = discretise(other)
     from_recipe = Solver(problem)
-    assert "strain_energy" not in problem.__dict__  # (no UFL form made)
+    assert "_forms_made" not in problem.__dict__  # (no UFL form made)
     assert all("_kinematics" not in g.__dict__ for g in problem.groups)
     monkeypatch.setenv("FENICSBEAM_RECIPES", "off")
     through_ufl = Solver(discretise(other))
@@ -133,7 +133,9 @@ def test_output_reads_ufl_made_when_first_read(recipes):
     g = problem.groups[0]
     assert "_kinematics" not in g.__dict__
     assert g.n.ufl_shape == (3,) and "_kinematics" in g.__dict__
-    assert problem.energy is problem.__dict__["energy"]  # (made once, when read)
+    assert "_forms_made" not in problem.__dict__
+    assert problem.energy is problem.energy  # (made once, when read)
+    assert "_forms_made" in problem.__dict__
 
 
 def test_a_key_missing_a_decision_is_caught(monkeypatch):
@@ -219,6 +221,20 @@ def test_no_recipe_with_an_energy_of_the_user_s(recipes):
     assert problem.structure() is None
     Solver(problem)
     assert not recipes
+
+
+def test_no_recipe_for_forms_made_before_the_solver(recipes):
+    """Forms made (read, and so perhaps changed) before the solver are taken as they are."""
+    s = _scene("bend45")
+    Solver(discretise(s))
+    problem = discretise(s)
+    problem.other_energy = None  # (the loads' energy dropped)
+    solver = Solver(problem)
+    assert problem.structure() is None
+    assert solver.solve().converged
+    unloaded = discretise(dataclasses.replace(s, loads=()))  # (the tip where it started)
+    tip = problem.end_state("bend", "end")[0]
+    assert np.allclose(tip, unloaded.end_state("bend", "end")[0], rtol=0, atol=1e-9)
 
 
 def test_recipes_mode(monkeypatch, recipes):
