@@ -250,12 +250,17 @@ def record(
 
 
 def check(recipe: Recipe, problem: Any, forms: Any, compiled: dict[int, Compiled | Split]) -> None:
-    """Raise where ``problem``'s UFL ``forms`` and their code are not ``recipe``'s."""
+    """Raise where ``problem``'s UFL ``forms`` and their code are not ``recipe``'s.
+
+    Collective: every rank raises if one finds a difference.
+    """
     try:
         plans = _plans(forms, compiled, _names(problem))
     except _Unnamed:
         plans = None
-    if plans != recipe.plans or problem.symmetric_tangent != recipe.symmetric_tangent:
+    same = plans == recipe.plans and problem.symmetric_tangent == recipe.symmetric_tangent
+    comm = problem.beam_mesh.comm
+    if not (comm.allreduce(same, op=MPI.LAND) if comm.size > 1 else same):
         raise RuntimeError(
             "fenicsbeam.recipe: a problem of a recorded structure has other forms: the "
             "structure key (BeamProblem.structure) misses a decision of the forms' code"

@@ -138,9 +138,11 @@ def test_output_reads_ufl_made_when_first_read(recipes):
     assert "_forms_made" in problem.__dict__
 
 
+@pytest.mark.mpi
 def test_a_key_missing_a_decision_is_caught(monkeypatch):
     """With checks (the suite's setting), a structure key that misses a decision (here the
-    load terms: a tip moment added) raises; without the decision missing it does not."""
+    load terms: a tip moment added) raises, on every rank; without the decision missing it
+    does not."""
     monkeypatch.setattr(recipe, "_RECIPES", {})
     monkeypatch.setenv("FENICSBEAM_RECIPES", "check")
     s = _scene("bend45")
