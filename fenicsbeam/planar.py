@@ -639,48 +639,20 @@ class PlanarProblem(ChainProblem):
         self._define_measures()
         self._define_unknowns_and_forms()
 
-    def structure(self) -> tuple[Any, ...] | None:
-        """What the forms' code reads of the scene besides the values it writes into data.
-
-        The key of :mod:`fenicsbeam.recipe`, as :meth:`.BeamProblem.structure`'s: the
-        solver's options, the rotation representation, the load terms, the supports' and
-        joints' kinds, the spring laws present, the joints' integrals, the groups and the
-        mesh's geometry. The plane is data (constants). ``None`` with a user's energy or
-        forms made already.
-        """
-        if self._own_forms():
-            return None
-        scene, msh = self.scene, self.beam_mesh.mesh
+    def _structure(self) -> tuple[Any, ...]:
+        """The rotation representation and the spring laws present (the plane is data)."""
         present = {name for pj in self._joints for name in pj.springs}
-        return (
-            type(self).__qualname__, repr(scene.solver), self.rotation,
-            tuple(sorted(self._terms)), tuple(s.kind for s in scene.supports),
-            tuple(j.kind for j in scene.joints), tuple(sorted(present)),
-            tuple(self._joints_integrated), len(self.groups), len(self.multipliers),
-            tuple(g.group.entity_map is None for g in self.groups),
-            msh.geometry.cmaps[0].degree, msh.geometry.dim, msh.topology.cell_name(),
-        )  # fmt: skip
+        return self.rotation, tuple(sorted(present))
 
-    def form_objects(self) -> dict[str, Any]:
-        """The DOLFINx objects the forms take, by name (:mod:`fenicsbeam.recipe`)."""
-        objects: dict[str, Any] = {
-            "mesh": self.beam_mesh.mesh._cpp_object, "cell_tags": self._cell_tags,
-            "facet_tags": self.beam_mesh.facet_tags, "joint_entities": self._joint_entities,
-            "tau": self.tau, "jac": self.jac, "load_factor": self.load_factor,
-            "zero": self._zero, "E": self._E, "Et": self._Et, "normal": self._normal,
-            "C": self.C, "nu": self.nu, "f": self.f, "point_force": self.point_force,
-            "point_moment": self.point_moment, "pivot_stiffness": self.pivot_stiffness,
+    def _form_data(self) -> dict[str, Any]:
+        objects = {
+            "E": self._E, "Et": self._Et, "normal": self._normal, "C": self.C, "nu": self.nu,
+            "f": self.f, "point_force": self.point_force, "point_moment": self.point_moment,
+            "pivot_stiffness": self.pivot_stiffness,
         }  # fmt: skip
-        predictor = self.predictor
         for i, g in enumerate(self.groups):
-            objects |= {f"W{i}": g.W, f"w{i}": g.w, f"r0_{i}": g.reference.r0}
-            objects |= {f"q0_{i}": g.reference.q0, f"rho0_{i}": g.rho0}
-            objects |= {f"x{i}": g.unknown, f"X{i}": g.unknown.function_space}
-        for i, (previous, step) in enumerate(zip(predictor.previous, predictor.step, strict=True)):
-            objects |= {f"previous{i}": previous, f"step{i}": step}
-        for k, (lam, data) in enumerate(zip(self.multipliers, self._slot_data, strict=True)):
-            objects |= {f"lambda{k}": lam, f"Lambda{k}": lam.function_space}
-            objects |= {f"{key}{k}": f for key, f in data.items()}
+            objects |= {f"rho0_{i}": g.rho0, f"x{i}": g.unknown}
+            objects |= {f"X{i}": g.unknown.function_space}
         return objects
 
     # -- set-up ---------------------------------------------------------------------------

@@ -374,6 +374,7 @@ class ChainProblem:
     tau: dolfinx.fem.Function
     jac: dolfinx.fem.Function
     load_factor: dolfinx.fem.Constant
+    _zero: dolfinx.fem.Constant
     _index: dict[str, int]
     _extra_energy: list[ufl.Form]
 
@@ -397,11 +398,60 @@ class ChainProblem:
         raise NotImplementedError
 
     def structure(self) -> tuple[Any, ...] | None:
-        """The key of the problem's forms up to their data (:mod:`fenicsbeam.recipe`).
+        """What the forms' code reads of the scene besides the values it writes into data.
 
-        ``None``: no recipe. See :meth:`BeamProblem.structure`.
+        The key of :mod:`fenicsbeam.recipe`: two problems with equal structures have the
+        same forms up to their data, which :meth:`form_objects` names. Each item is a
+        decision of the code that makes the kinematics, the forms and the Newton matrix, or
+        of the solver's: the problem's class, the solver's options (degree, tangent, path,
+        stability, formulation), the load terms, the supports' and joints' kinds, the
+        joints' integrals (slot, groups), the groups, the mesh's geometry, and the
+        subclass's own (:meth:`_structure`). ``None`` (no recipe) with a user's energy or
+        forms made already (:meth:`_own_forms`).
         """
+        own = self._structure()
+        if own is None or self._own_forms():
+            return None
+        scene, msh = self.scene, self.beam_mesh.mesh
+        return (
+            type(self).__qualname__, repr(scene.solver), tuple(sorted(self._terms)),
+            tuple(s.kind for s in scene.supports), tuple(j.kind for j in scene.joints),
+            tuple(self._joints_integrated), len(self.groups), len(self.multipliers),
+            tuple(g.group.entity_map is None for g in self.groups),
+            msh.geometry.cmaps[0].degree, msh.geometry.dim, msh.topology.cell_name(), own,
+        )  # fmt: skip
+
+    def _structure(self) -> tuple[Any, ...] | None:
+        """The subclass's own items of :meth:`structure` (``None``: no recipe)."""
         return None
+
+    def form_objects(self) -> dict[str, Any]:
+        """The DOLFINx objects the forms take, by name (:mod:`fenicsbeam.recipe`).
+
+        Meshes, spaces, functions, constants and subdomain data: a problem of the same
+        :meth:`structure` has an object of each name, in the same role. The subclass's own
+        data come from :meth:`_form_data`.
+        """
+        objects: dict[str, Any] = {
+            "mesh": self.beam_mesh.mesh._cpp_object, "cell_tags": self._cell_tags,
+            "facet_tags": self.beam_mesh.facet_tags, "joint_entities": self._joint_entities,
+            "tau": self.tau, "jac": self.jac, "load_factor": self.load_factor,
+            "zero": self._zero, **self._form_data(),
+        }  # fmt: skip
+        predictor = self.predictor
+        for i, g in enumerate(self.groups):
+            objects |= {f"W{i}": g.W, f"w{i}": g.w, f"r0_{i}": g.reference.r0}
+            objects |= {f"q0_{i}": g.reference.q0}
+        for i, (previous, step) in enumerate(zip(predictor.previous, predictor.step, strict=True)):
+            objects |= {f"previous{i}": previous, f"step{i}": step}
+        for k, (lam, data) in enumerate(zip(self.multipliers, self._slot_data, strict=True)):
+            objects |= {f"lambda{k}": lam, f"Lambda{k}": lam.function_space}
+            objects |= {f"{key}{k}": f for key, f in data.items()}
+        return objects
+
+    def _form_data(self) -> dict[str, Any]:
+        """The subclass's own data of :meth:`form_objects`, by name."""
+        raise NotImplementedError
 
     def _own_forms(self) -> bool:
         """Forms a recipe would not hold: a user's energy, or the UFL forms made already.
@@ -1052,55 +1102,17 @@ class BeamProblem(ChainProblem):
         self._define_measures()
         self._define_unknowns_and_forms()
 
-    def structure(self) -> tuple[Any, ...] | None:
-        """What the forms' code reads of the scene besides the values it writes into data.
+    def _structure(self) -> tuple[Any, ...]:
+        """Whether a beam has a pivot axis (``B`` in the kinematics); the spring laws present."""
+        present = {name for j in self.scene.joints for name in KINDS[j.kind].springs(j)}
+        return self._has_pivot_axes, tuple(sorted(present))
 
-        The key of :mod:`fenicsbeam.recipe`: two problems with equal structures have the
-        same forms up to their data, which :meth:`form_objects` names. Each item is a
-        decision of :meth:`_define_group`, :meth:`_define_forms`, :meth:`_joint_lagrangian`,
-        :meth:`jacobian` or the solver's: the solver's options (degree, tangent, path,
-        stability), the load terms, whether a beam has a pivot axis, the supports' and
-        joints' kinds, the spring laws present, the joints' integrals (slot, groups), the
-        groups and the mesh's geometry. ``None`` (no recipe) with a user's energy or forms
-        made already (:meth:`_own_forms`).
-        """
-        if self._own_forms():
-            return None
-        scene, msh = self.scene, self.beam_mesh.mesh
-        present = {name for j in scene.joints for name in KINDS[j.kind].springs(j)}
-        return (
-            type(self).__qualname__, repr(scene.solver), tuple(sorted(self._terms)),
-            self._has_pivot_axes, tuple(s.kind for s in scene.supports),
-            tuple(j.kind for j in scene.joints), tuple(sorted(present)),
-            tuple(self._joints_integrated), len(self.groups), len(self.multipliers),
-            tuple(g.group.entity_map is None for g in self.groups),
-            msh.geometry.cmaps[0].degree, msh.geometry.dim, msh.topology.cell_name(),
-        )  # fmt: skip
-
-    def form_objects(self) -> dict[str, Any]:
-        """The DOLFINx objects the forms take, by name (:mod:`fenicsbeam.recipe`).
-
-        Meshes, spaces, functions, constants and subdomain data: a problem of the same
-        :meth:`structure` has an object of each name, in the same role.
-        """
-        objects: dict[str, Any] = {
-            "mesh": self.beam_mesh.mesh._cpp_object, "cell_tags": self._cell_tags,
-            "facet_tags": self.beam_mesh.facet_tags, "joint_entities": self._joint_entities,
-            "tau": self.tau, "jac": self.jac, "load_factor": self.load_factor,
-            "zero": self._zero, "C_N": self.C_N, "C_M": self.C_M, "f": self.f, "B": self.B,
+    def _form_data(self) -> dict[str, Any]:
+        return {
+            "C_N": self.C_N, "C_M": self.C_M, "f": self.f, "B": self.B,
             "point_force": self.point_force, "dead_moment": self.dead_moment,
             "follower_moment": self.follower_moment, "pivot_stiffness": self.pivot_stiffness,
         }  # fmt: skip
-        predictor = self.predictor
-        for i, g in enumerate(self.groups):
-            objects |= {f"W{i}": g.W, f"w{i}": g.w, f"r0_{i}": g.reference.r0}
-            objects |= {f"q0_{i}": g.reference.q0}
-        for i, (previous, step) in enumerate(zip(predictor.previous, predictor.step, strict=True)):
-            objects |= {f"previous{i}": previous, f"step{i}": step}
-        for k, (lam, data) in enumerate(zip(self.multipliers, self._slot_data, strict=True)):
-            objects |= {f"lambda{k}": lam, f"Lambda{k}": lam.function_space}
-            objects |= {f"{key}{k}": f for key, f in data.items()}
-        return objects
 
     # -- set-up ---------------------------------------------------------------------------
     def _define_data(self, pivot_axes: dict[int, npt.NDArray[np.float64]]) -> None:

@@ -7,9 +7,9 @@ scenes differ only in numbers (loads, stiffnesses, lengths, element counts) have
 forms up to their data: the same modules compute them, bound to each problem's own
 functions.
 
-The first set-up of a :meth:`~fenicsbeam.problem.BeamProblem.structure` in a process goes
+The first set-up of a :meth:`~fenicsbeam.problem.ChainProblem.structure` in a process goes
 through UFL and records, for each DOLFINx form, a :class:`Plan`: the UFCx forms of its code
-and, by name (:meth:`~fenicsbeam.problem.BeamProblem.form_objects`), the spaces, functions,
+and, by name (:meth:`~fenicsbeam.problem.ChainProblem.form_objects`), the spaces, functions,
 constants, subdomain data and mesh it was made with. A later problem of that structure
 makes its DOLFINx forms from the plans (:meth:`Recipe.forms`), with its own objects of the
 same names, and no UFL. Its UFL objects are still made when first read (an output field, a
@@ -238,7 +238,7 @@ def record(
     """Record and return the recipe of ``problem``'s ``forms`` (UFL, nested), or ``None``.
 
     ``compiled``: the code of every form (:func:`.jit.compiled_forms`). ``None`` where a
-    form holds an object :meth:`~fenicsbeam.problem.BeamProblem.form_objects` does not name.
+    form holds an object :meth:`~fenicsbeam.problem.ChainProblem.form_objects` does not name.
     """
     try:
         plans = _plans(forms, compiled, _names(problem))
@@ -263,5 +263,5 @@ def check(recipe: Recipe, problem: Any, forms: Any, compiled: dict[int, Compiled
     if not (comm.allreduce(same, op=MPI.LAND) if comm.size > 1 else same):
         raise RuntimeError(
             "fenicsbeam.recipe: a problem of a recorded structure has other forms: the "
-            "structure key (BeamProblem.structure) misses a decision of the forms' code"
+            "structure key (ChainProblem.structure) misses a decision of the forms' code"
         )
