@@ -189,7 +189,7 @@ class FormData(NamedTuple):
     Attributes:
         spaces: the arguments' function spaces, in the form's order (test, trial).
         subdomain_data: integral type -> the subdomain data of its measures (UFL's lists).
-        mesh: the DOLFINx mesh of the integration domain.
+        mesh: the integration domain's C++ mesh (``dolfinx.mesh.Mesh._cpp_object``).
     """
 
     spaces: tuple[Any, ...]
