@@ -102,7 +102,7 @@ class Plan:
 
 
 class _Unnamed(Exception):
-    """A form holds an object that ``form_objects`` does not name: no recipe."""
+    """A form holds an object that ``form_objects`` does not name, or has no code: no recipe."""
 
 
 def _piece(form: ufl.Form, code: Compiled, names: dict[int, str]) -> Piece:
