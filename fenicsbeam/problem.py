@@ -61,9 +61,6 @@ from fenicsbeam.signature import integrate, make_form
 __all__ = ["BeamGroup", "BeamProblem", "Derived", "JointState", "StressPredictor"]
 
 
-#: (stiffness, strain) pairs of an unknown: the strain energy density is 1/2 sum C e^2.
-Strains = Callable[[ufl.core.expr.Expr], list[tuple[ufl.core.expr.Expr, ufl.core.expr.Expr]]]
-
 #: Component of the blocked unknown of (field, index): u (0, i), q (1, i), mu (2,).
 _COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, (1, 3): 6, (2,): 7}
 

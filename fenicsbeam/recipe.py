@@ -38,7 +38,7 @@ import ufl
 
 from . import nodal
 from .canonical import Binding, Compiled, FormData, Split, form_data
-from .jit import create_form
+from .jit import create_form, leaves
 
 __all__ = ["Piece", "Plan", "Recipe", "check", "find", "key", "mode", "record"]
 
@@ -168,16 +168,19 @@ class Recipe:
         """
         objects = problem.form_objects()
 
-        def made(plan: Any) -> Any:  # (nested lists; a leaf: the plan and its pieces made)
+        def made(plan: Any) -> Any:  # (nested lists of _Made)
             if isinstance(plan, list):
                 return [made(p) for p in plan]
-            return None if plan is None else (plan, [p.make(objects) for p in plan.pieces])
+            if plan is None:
+                return None
+            return _Made([p.make(objects) for p in plan.pieces], plan.split)
 
         F, J, F_D = (made(p) for p in self.plans)
         wrapped = None
         if problem.reduced:  # (whole forms: the planar problems' are not split)
             x, y = problem.unknowns, problem.form_unknowns
-            mapped = [m[1][0] for m in _leaves([F, J]) if nodal.is_mapped(m[1][0][0], x, y)]
+            whole: list[Any] = leaves([F, J])
+            mapped = [m.pieces[0] for m in whole if nodal.is_mapped(m.pieces[0][0], x, y)]
             comm = problem.beam_mesh.comm
             wrapped = nodal.chain_rule_forms(
                 [d for d, _ in mapped], {id(d): c for d, c in mapped}, x, y, entity_maps, comm,
@@ -189,10 +192,9 @@ class Recipe:
                 return [create(g, on_x) for g in m]
             if m is None:
                 return None
-            plan, pieces = m
-            if plan.split:
-                return create_form(pieces[0][0], Split(pieces), entity_maps, cache)
-            ((data, code),) = pieces
+            if m.split:
+                return create_form(m.pieces[0][0], Split(m.pieces), entity_maps, cache)
+            ((data, code),) = m.pieces
             if on_x and wrapped is not None and id(data) in wrapped.forms:
                 return wrapped.forms[id(data)]
             return create_form(data, code, entity_maps, cache)
@@ -200,11 +202,12 @@ class Recipe:
         return create(F, True), create(J, True), create(F_D, False), wrapped
 
 
-def _leaves(nested: Any) -> list[Any]:
-    """The leaves of nested lists, ``None`` left out."""
-    if isinstance(nested, list):
-        return [leaf for item in nested for leaf in _leaves(item)]
-    return [] if nested is None else [nested]
+@dataclass(frozen=True)
+class _Made:
+    """A :class:`Plan` made on a problem's objects: its pieces' form data and code."""
+
+    pieces: list[tuple[FormData, Compiled]]
+    split: bool
 
 
 def key(problem: Any, jit: dict[str, Any]) -> tuple[Any, ...] | None:
