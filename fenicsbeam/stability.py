@@ -121,8 +121,9 @@ class CriticalPoint:
         load_factor: where the number of unstable modes first rises (bisected).
         bracket: the load factors (stable, unstable) that bound it.
         modes: unstable modes (negative eigenvalues) before and after.
-        kind: ``"bifurcation"`` (the tangent becomes singular on a path that goes on) or
-            ``"limit point"`` (the load cannot rise further: Newton fails above it).
+        kind: ``"bifurcation"`` (an equilibrium with more unstable modes was found above
+            the bracket: the path goes on through the singular tangent) or
+            ``"limit point"`` (none was: Newton fails at every load above the bracket).
     """
 
     load_factor: float
@@ -171,14 +172,14 @@ def critical_load(solver: Solver, *, rtol: float = 1e-8) -> CriticalPoint | None
         for first, second in itertools.pairwise(saved):
             if second[1] > first[1]:
                 (lo, before, x_lo), (hi, after, _) = first, second
+                kind = "bifurcation"
                 break
         else:
             if report.converged:
                 return None
             # the full load cannot be reached: a limit point lies between the last step and 1
             (lo, before, x_lo), hi = saved[-1], 1.0
-            after = before + 1
-        kind = "bifurcation" if hi < 1.0 else "limit point"
+            after, kind = before + 1, "limit point"
         while hi - lo > rtol * abs(hi):
             mid = 0.5 * (lo + hi)
             state.set(x_lo)
@@ -187,8 +188,10 @@ def critical_load(solver: Solver, *, rtol: float = 1e-8) -> CriticalPoint | None
             count = solver.stability() if ok else None
             if count == before:
                 lo, x_lo = mid, state.get()
-            elif count is None:  # no equilibrium nearby: the load is past a limit point
-                hi, kind = mid, "limit point"
+            elif count is None:
+                # no equilibrium found: past a limit point, or Newton stalled next to the
+                # singular tangent of a bifurcation already seen above (the kind stays)
+                hi = mid
             else:  # an equilibrium with more unstable modes: past a bifurcation
                 hi, after, kind = mid, count, "bifurcation"
     finally:
@@ -196,8 +199,6 @@ def critical_load(solver: Solver, *, rtol: float = 1e-8) -> CriticalPoint | None
         solver.snes.setConvergenceTest(test)
     state.set(x_lo)
     problem.set_load_factor(lo)
-    if kind == "limit point":
-        after = before + 1
     return CriticalPoint(0.5 * (lo + hi), (lo, hi), (before, after), kind)
 
 

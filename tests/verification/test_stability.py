@@ -51,6 +51,33 @@ def test_euler_column_buckling_converges():
 
 
 @pytest.mark.mpi
+@pytest.mark.parametrize("load", [3.0, 1.05])
+def test_a_stalled_newton_next_to_a_bifurcation_keeps_its_kind(load, monkeypatch):
+    """Newton may stall next to the singular tangent: the bifurcation seen above stays one.
+
+    Every solve within 1e-6 of the critical load is made to fail, as a stall there would;
+    at 1.05 P_cr the buckled equilibrium first seen is the full load's."""
+    euler = math.pi**2 / 4
+    exact = critical_load(Solver(BeamProblem(column(8, 1, load * euler))), rtol=1e-12)
+    assert exact is not None and exact.kind == "bifurcation"
+    solver = Solver(BeamProblem(column(8, 1, load * euler)))
+    real = solver._try
+    stalls = []
+
+    def stall(load_factor: float):
+        if abs(load_factor / exact.load_factor - 1) < 1e-6:
+            stalls.append(load_factor)
+            return False, 12, float("nan"), "stalled"
+        return real(load_factor)
+
+    monkeypatch.setattr(solver, "_try", stall)
+    point = critical_load(solver, rtol=1e-12)
+    assert stalls
+    assert point is not None and point.kind == "bifurcation" and point.modes == (0, 1)
+    assert abs(point.load_factor / exact.load_factor - 1) < 1e-6
+
+
+@pytest.mark.mpi
 def test_column_modes_counted_along_the_load_path():
     """Past P_cr one unstable mode (about d1), past 2 P_cr (EI2 = 2 EI1) a second one."""
     euler = math.pi**2 / 4
