@@ -127,6 +127,7 @@ class Callbacks:
         self.F, self.J, self.u, self.bcs, self._blocks = F, J, u, bcs, blocks
         self._after_assign, self._before_matrix = after_assign, before_matrix
         self._key: tuple[int, ...] | None = None
+        self._comm = (u[0] if self._blocked else u).function_space.mesh.comm
         if self._blocked:
             spaces: Any = dolfinx.fem.petsc._extract_function_spaces
             rows, cols = spaces(J, 0), spaces(J, 1)
@@ -145,6 +146,9 @@ class Callbacks:
                 for square in [a.function_spaces[0] is a.function_spaces[1]]
             ]
             self._rows, self._cols = spaces(F), cols
+        else:  # the space of the one form's rows and columns, if the same
+            rows, cols = J.function_spaces
+            self._square = rows if rows is cols else None
         # the residual's assembly, and per block (one for one form) its unknown's values and
         # where its owned and ghost entries lie in a vector's local form (None: all of it)
         self._assemble_residual = VectorAssembly(F, blocks)
@@ -208,12 +212,14 @@ class Callbacks:
             self._owned = np.concatenate(dofs), np.concatenate(values)
         return self._owned
 
-    def _violated(self, x: PETSc.Vec, b: PETSc.Vec) -> bool:
-        """Whether ``x`` misses a condition's value (collective)."""
+    def _gaps(self, x: PETSc.Vec, b: PETSc.Vec) -> tuple[npt.NDArray[Any], bool]:
+        """``g - x`` on the owned constrained entries, and whether ``x`` misses one (collective)."""
         dofs, g = self._owned_conditions(b)
-        missed = not np.array_equal(x.array_r[dofs], g)
-        comm = b.getComm()
-        return bool(missed if comm.getSize() == 1 else comm.tompi4py().allreduce(missed))
+        gaps = g - x.getArray(readonly=True)[dofs]
+        missed = bool(gaps.any())  # (a NaN is missed too)
+        if self._comm.size > 1:
+            missed = self._comm.allreduce(missed)
+        return gaps, missed
 
     def _assign(self, x: PETSc.Vec) -> None:
         """The unknowns' values from ``x`` (``dolfinx.fem.petsc.assign(x, u)``)."""
@@ -239,15 +245,16 @@ class Callbacks:
             b.setAttr("_blocks", self._blocks)
             x.setAttr("_blocks", self._blocks)
         self._assemble_residual(b)
-        if self._violated(x, b):  # (lifted: the matrix's columns of the conditions)
+        gaps, violated = self._gaps(x, b)
+        if violated:  # (lifted: the matrix's columns of the conditions)
             if self._blocked:
                 lift_blocks: Any = dolfinx.fem.petsc.apply_lifting
                 lift_blocks(b, self.J, bcs=self._bcs1, x0=x, alpha=-1.0)
             else:
                 dolfinx.fem.petsc.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
         b.ghostUpdate(addv=_ADD, mode=_REVERSE)
-        dofs, g = self._owned_conditions(b)  # (set_bc(b, bcs, x0=x, alpha=-1))
-        b.array_w[dofs] = -(g - x.array_r[dofs])
+        dofs, _ = self._owned_conditions(b)  # (set_bc(b, bcs, x0=x, alpha=-1))
+        b.getArray()[dofs] = -gaps
         b.ghostUpdate(addv=_INSERT, mode=_FORWARD)
 
     def jacobian(self, snes: PETSc.SNES, x: PETSc.Vec, A: PETSc.Mat, P: PETSc.Mat) -> None:
@@ -265,9 +272,9 @@ class Callbacks:
             a = self.J._cpp_object
             pack = _cpp.fem.pack_constants(a), _cpp.fem.pack_coefficients(a)
             _cpp.fem.petsc.assemble_matrix(A, a, *pack, bcs)
-            if self.J.function_spaces[0] is self.J.function_spaces[1]:
+            if self._square is not None:
                 A.assemble(_FLUSH)
-                _cpp.fem.petsc.insert_diagonal(A, self.J.function_spaces[0], bcs, 1.0)
+                _cpp.fem.petsc.insert_diagonal(A, self._square, bcs, 1.0)
             A.assemble()
             return
         is0, is1 = self._is0, self._is1

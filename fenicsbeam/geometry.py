@@ -22,6 +22,7 @@ number of beams.
 from __future__ import annotations
 
 import collections
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,12 +49,14 @@ __all__ = [
 ]
 
 
+@functools.cache
 def lagrange_element(degree: int, shape: tuple[int, ...] = ()) -> basix.ufl._ElementBase:
     """Lagrange element on an interval with its nodes at the Gauss-Lobatto points.
 
     The nodal quadrature of the rotation gauge (see :mod:`fenicsbeam.problem`) needs the
     nodes to coincide with the Gauss-Lobatto-Legendre points (so for degree 3, the
-    ``gll_warped`` variant).
+    ``gll_warped`` variant). Made once per process (an element is a description: every
+    problem shares it; making one took 65 us, a set-up asked for a dozen).
     """
     return basix.ufl.element(
         "Lagrange",
@@ -62,6 +65,15 @@ def lagrange_element(degree: int, shape: tuple[int, ...] = ()) -> basix.ufl._Ele
         lagrange_variant=basix.LagrangeVariant.gll_warped,
         shape=shape,
     )
+
+
+@functools.cache
+def _element(
+    cell: dolfinx.mesh.CellType, family: str, degree: int, shape: tuple[int, ...] | None = None
+) -> basix.ufl._ElementBase:
+    """``dolfinx.fem.functionspace``'s element of ``(family, degree, shape)``, made once."""
+    name = dolfinx.mesh.to_string(cell)
+    return basix.ufl.element(family, name, degree, shape=shape, dtype=np.float64)
 
 
 def colour_beams(scene: Scene) -> tuple[list[int], list[int]]:
@@ -179,6 +191,8 @@ class BeamMesh:
         key = (id(mesh), element)
         V = self._spaces.get(key)
         if V is None:
+            if isinstance(element, tuple):  # (family, degree[, shape]): the process's element
+                element = _element(mesh.topology.cell_type, *element)
             V = self._spaces[key] = dolfinx.fem.functionspace(mesh, element)
         return V
 

@@ -95,7 +95,7 @@ from fenicsbeam.problem import (
     _pivot_axes,
     sum_forms,
 )
-from fenicsbeam.reduced import HalfAnglePredictor, half_angle_nodes
+from fenicsbeam.reduced import HalfAnglePredictor, NodalMap
 from fenicsbeam.scene import Joint, Load, Scene, SceneError, check_scene
 from fenicsbeam.signature import integrate
 
@@ -1101,9 +1101,13 @@ class PlanarProblem(ChainProblem):
 
     def sync(self) -> None:
         """Set the forms' (u1, u2, c, s) from the nodal (u1, u2, theta) (``"half-angle"``)."""
-        if self.reduced:
-            for g in self.groups:
-                half_angle_nodes(g.unknown.x.array, g.w.x.array)
+        if "_nodal_maps" not in self.__dict__:  # (views of the arrays, made on first use)
+            self._nodal_maps = (
+                [NodalMap(g.unknown.x.array, g.w.x.array) for g in self.groups]
+                if self.reduced else []
+            )  # fmt: skip
+        for phi in self._nodal_maps:
+            phi()
 
     def active_constraints(self) -> int:
         """Number of active equality constraints (collective: global sizes).

@@ -347,12 +347,15 @@ class StressPredictor:
 
     def advance(self) -> None:
         """Before a Newton matrix at the current state: move the last iterate on."""
-        for f, previous, step, last in zip(
-            self.unknowns, self.previous, self.step, self._last, strict=True
-        ):
-            previous.x.array[:] = last
-            np.subtract(f.x.array, last, out=step.x.array)
-            last[:] = f.x.array
+        if "_arrays" not in self.__dict__:  # (the functions' arrays, read once)
+            self._arrays = [
+                (f.x.array, previous.x.array, step.x.array)
+                for f, previous, step in zip(self.unknowns, self.previous, self.step, strict=True)
+            ]
+        for (f, previous, step), last in zip(self._arrays, self._last, strict=True):
+            previous[:] = last
+            np.subtract(f, last, out=step)
+            last[:] = f
 
 
 class ChainProblem:

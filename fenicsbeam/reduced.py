@@ -37,7 +37,7 @@ import numpy.typing as npt
 from fenicsbeam.assembly import VectorAssembly
 from fenicsbeam.problem import StressPredictor
 
-__all__ = ["HalfAngleNewton", "HalfAnglePredictor", "half_angle_nodes"]
+__all__ = ["HalfAngleNewton", "HalfAnglePredictor", "NodalMap"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
 _ADD: Any = PETSc.InsertMode.ADD
@@ -45,13 +45,28 @@ _FORWARD: Any = PETSc.ScatterMode.FORWARD
 _REVERSE: Any = PETSc.ScatterMode.REVERSE
 
 
-def half_angle_nodes(x: npt.NDArray[np.float64], y: npt.NDArray[np.float64]) -> None:
-    """Nodal map y = phi(x): (u1, u2, theta) rows into (u1, u2, cos theta/2, sin theta/2) rows."""
-    xs, ys = x.reshape(-1, 3), y.reshape(-1, 4)
-    ys[:, :2] = xs[:, :2]
-    half = 0.5 * xs[:, 2]
-    np.cos(half, out=ys[:, 2])
-    np.sin(half, out=ys[:, 3])
+class NodalMap:
+    """The nodal map y = phi(x) between two arrays, on their column views made once.
+
+    ``x`` holds (u1, u2, theta) rows, ``y`` (u1, u2, c, s) rows, as many (``y`` may have
+    more: those rows are left alone); a call sets y's rows from x's, c and s the cosine
+    and sine of theta / 2. Called at every
+    assignment of Newton's iterate, where the views and the scratch array, made at each
+    call, were most of its time.
+    """
+
+    def __init__(self, x: npt.NDArray[Any], y: npt.NDArray[Any]):
+        xs, ys = x.reshape(-1, 3), y.reshape(-1, 4)[: x.size // 3]
+        self.u, self.theta = xs[:, :2], xs[:, 2]
+        self.yu, self.c, self.s = ys[:, :2], ys[:, 2], ys[:, 3]
+        self.half = np.empty(len(xs))
+
+    def __call__(self) -> None:
+        """Set y to phi(x)."""
+        self.yu[...] = self.u
+        np.multiply(self.theta, 0.5, out=self.half)
+        np.cos(self.half, out=self.c)
+        np.sin(self.half, out=self.s)
 
 
 class HalfAnglePredictor(StressPredictor):
@@ -73,20 +88,27 @@ class HalfAnglePredictor(StressPredictor):
         super().__init__(unknowns)
         self.nodal = nodal
         self._track(nodal)  # the iterates are held in x
-
-    def advance(self) -> None:
-        """Before a Newton matrix at the current state: move the last iterate on."""
+        # per group: x, the last iterate, previous = phi(last), and the step's columns
+        self._views = []
         for x, previous, step, last in zip(
             self.nodal, self.previous, self.step, self._last, strict=True
         ):
-            half_angle_nodes(last, previous.x.array)  # type: ignore[arg-type]
-            d = (x.x.array - last).reshape(-1, 3)
             s = step.x.array.reshape(-1, 4)
-            half = 0.5 * last.reshape(-1, 3)[:, 2]
-            s[:, :2] = d[:, :2]
-            s[:, 2] = -0.5 * np.sin(half) * d[:, 2]
-            s[:, 3] = 0.5 * np.cos(half) * d[:, 2]
-            last[:] = x.x.array
+            phi = NodalMap(last, previous.x.array)
+            self._views.append((x.x.array, last, phi, s[:, :2], s[:, 2], s[:, 3]))
+
+    def advance(self) -> None:
+        """Before a Newton matrix at the current state: move the last iterate on."""
+        for x, last, phi, su, sc, ss in self._views:
+            phi()  # previous = phi(last): its (c, s) are cos and sin of last's half-angles
+            xs, ls = x.reshape(-1, 3), last.reshape(-1, 3)
+            np.subtract(xs[:, :2], ls[:, :2], out=su)
+            np.subtract(xs[:, 2], ls[:, 2], out=sc)  # the angle's step d theta, then
+            np.multiply(phi.c, sc, out=ss)  # T's (-s/2, c/2) d theta
+            ss *= 0.5
+            np.multiply(phi.s, sc, out=sc)
+            sc *= -0.5
+            last[:] = x
 
 
 class HalfAngleNewton:
@@ -118,7 +140,7 @@ class HalfAngleNewton:
         kind: str | None,
     ):
         """Wrap the SNES's Newton-matrix callback (collective)."""
-        self._x, self._bcs = x, bcs
+        self._x, self._y, self._bcs = x, y, bcs
         spaces = [f.function_space for f in y]
         self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
         self._assemble_D = VectorAssembly(F_D, self._by.getAttr("_blocks") if kind else None)
@@ -167,26 +189,31 @@ class HalfAngleNewton:
         by = self._by
         self._assemble_D(by)
         by.ghostUpdate(addv=_ADD, mode=_REVERSE)
-        r = by.array_r
+        r = by.getArray(readonly=True)
         if getattr(self, "_d", None) is None:
             self._d = J.createVecLeft()
             self._values = np.zeros(self._offsets[-1])
-            # per mapped block: its angles (owned), its rows of D, its (c, s) rows of r
-            self._angles = [
-                (u.x.array[2 : self._offsets[k + 1] - self._offsets[k] : 3],
-                 slice(self._offsets[k] + 2, self._offsets[k + 1], 3),
-                 slice(self._offsets_y[k] + 2, self._offsets_y[k + 1], 4),
-                 slice(self._offsets_y[k] + 3, self._offsets_y[k + 1], 4))
-                for k, (mapped, u) in enumerate(zip(self._mapped, self._x, strict=True))
-                if mapped
-            ]  # fmt: skip
-        values = self._values
-        values[:] = 0.0
-        for theta, rows, c, s in self._angles:
-            half = 0.5 * theta
-            values[rows] = -0.25 * (np.cos(half) * r[c] + np.sin(half) * r[s])
-        values[self._constrained()] = 0.0  # (rows of 1 there)
-        self._d.array_w[:] = values
+            self._scratch = np.zeros(self._offsets[-1])
+            # per mapped block: its rows of D (views of the values), the (c, s) of its owned
+            # nodes (y = phi(x): the current state's, set at every assignment of x) and
+            # their rows in r
+            self._angles = []
+            for k, (mapped, w) in enumerate(zip(self._mapped, self._y, strict=True)):
+                if mapped:
+                    begin, end = self._offsets[k] + 2, self._offsets[k + 1]
+                    first, last = self._offsets_y[k], self._offsets_y[k + 1]
+                    ys = w.x.array.reshape(-1, 4)[: (last - first) // 4]
+                    self._angles.append((
+                        self._values[begin:end:3], self._scratch[begin:end:3], ys[:, 2],
+                        ys[:, 3], slice(first + 2, last, 4), slice(first + 3, last, 4),
+                    ))  # fmt: skip
+        for rows, scratch, c, s, rc, rs in self._angles:
+            np.multiply(c, r[rc], out=rows)
+            np.multiply(s, r[rs], out=scratch)
+            rows += scratch
+            rows *= -0.25
+        self._values[self._constrained()] = 0.0  # (rows of 1 there)
+        self._d.array_w[:] = self._values
         J.setDiagonal(self._d, addv=_ADD)
 
     def __del__(self) -> None:

@@ -98,7 +98,7 @@ def test_callbacks_are_dolfinx_s(name, kind):
     problem.set_load_factor(0.7)
     x = _perturbed(solver)
     b = _compare(solver, x)
-    assert solver._callbacks._violated(x, b)  # the perturbation moved constrained dofs
+    assert solver._callbacks._gaps(x, b)[1]  # the perturbation moved constrained dofs
     assert b.norm() > 0
     # on the conditions: then the lifting is zero and is skipped
     blocks = solver._nlp.b.getAttr("_blocks")
@@ -114,7 +114,7 @@ def test_callbacks_are_dolfinx_s(name, kind):
     dolfinx.fem.petsc.set_bc(x, bcs)
     x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
     b = _compare(solver, x)
-    assert not solver._callbacks._violated(x, b)
+    assert not solver._callbacks._gaps(x, b)[1]
 
 
 @pytest.mark.mpi
