@@ -117,7 +117,6 @@ def instrument(timer: PhaseTimer) -> None:
     import fenicsbeam.planar as planar
     import fenicsbeam.problem as problem
     import fenicsbeam.recipe as recipe
-    import fenicsbeam.reduced as reduced
     import fenicsbeam.solver as solver
 
     timer.wrap(planar, "_find_plane", "planar check")  # (discretise's, and a planar problem's)
@@ -141,7 +140,6 @@ def instrument(timer: PhaseTimer) -> None:
     timer.wrap(recipe.Recipe, "forms", "DOLFINx forms")
     timer.wrap(nodal, "chain_rule_forms", "DOLFINx forms")
     timer.wrap(dolfinx.fem.petsc.NonlinearProblem, "__init__", "SNES")
-    timer.wrap(reduced.HalfAngleNewton, "__init__", "SNES")
     timer.wrap(solver, "create_matrix", "block matrix")  # (imported by name there)
     timer.wrap(solver.Solver, "__init__", "other")
 

@@ -12,8 +12,9 @@ whose kernels call FFCx's and then apply :math:`T_e`, which they read from the e
 own nodal :math:`(c, s)`: the group's :math:`y` function is appended to the form's
 coefficients and packed in every integral. DOLFINx then assembles :math:`x`'s residual and
 Newton matrix directly (block-sparse with 3 x 3 node blocks, Dirichlet conditions on
-:math:`x`), at the cost of the :math:`y` kernels; only the diagonal term :math:`D` is
-assembled apart (a vector in :math:`y`).
+:math:`x`), at the cost of the :math:`y` kernels. The Newton matrix's kernels also add the
+diagonal term :math:`D`, from the element vectors of a residual in :math:`y` whose kernels
+they call too (:func:`chain_rule_forms`' ``diagonals``).
 
 The same slot handling serves a second, simpler library: :func:`shifted_kernels`, kernels
 that read their data at offsets, for a 3D form joined from pieces compiled apart
@@ -41,11 +42,12 @@ import dolfinx
 import dolfinx.fem
 import numpy as np
 import ufl
+from dolfinx.fem import IntegralType
 from dolfinx.fem.forms import form_cpp_class
 
 from .canonical import Binding, Compiled, FormData, form_data, integration_domains
 
-__all__ = ["chain_rule_forms", "is_mapped", "shifted_kernels"]
+__all__ = ["chain_rule_forms", "diagonal_blocks", "is_mapped", "shifted_kernels"]
 
 #: UFCx integral types in the order of ``form_integral_offsets``
 _RESTRICTIONS = {0: 1, 1: 1, 2: 2, 3: 1, 4: 1}
@@ -118,6 +120,24 @@ static void fb_apply(double* restrict A, const double* restrict A4, const double
       A[i * n + j] += v;
     }
 }
+
+/* A += D (A square, in x): on each angle's diagonal entry -1/4 (c, s).(r_c, r_s), with r
+   the element's residual in y and (c, s) the node's. */
+static void fb_add_D(double* restrict A, const double* restrict r, const double* restrict w,
+                     const fb_arg* a)
+{
+  const int m = a->R * a->n * a->bs3;
+  int i = 0;
+  for (int rr = 0; rr < a->R; ++rr)
+    for (int k = 0; k < a->n; ++k)
+      for (int c = 0; c < a->bs3; ++c, ++i)
+        if (a->off[rr] >= 0 && c == 2)
+        {
+          const double* q = w + a->off[rr] + 4 * k;
+          const int base = (rr * a->n + k) * a->bs4;
+          A[i * m + i] += -0.25 * (q[2] * r[base + 2] + q[3] * r[base + 3]);
+        }
+}
 """
 
 #: Wrappers per library (a copy of the library is loaded when a process needs more).
@@ -126,12 +146,19 @@ SLOTS = 256
 _SLOT_CODE = r"""
 #define FB_SLOTS SLOTS_
 static fb_kernel* fb_kernels[FB_SLOTS];
+static fb_kernel* fb_diagonals[FB_SLOTS];
 static fb_arg fb_rows[FB_SLOTS], fb_cols[FB_SLOTS];
-static int fb_rank[FB_SLOTS], fb_size[FB_SLOTS];
+static int fb_rank[FB_SLOTS], fb_size[FB_SLOTS], fb_dw[FB_SLOTS], fb_dc[FB_SLOTS];
 
-void fb_set(int k, uintptr_t kernel, int rank, const int* rows, const int* cols)
+/* Slot k: the kernel in y (0: none), and for a square form the kernel of the residual in y
+   whose (c, s) rows give D (0: none), which reads its data at w + dw, c + dc. */
+void fb_set(int k, uintptr_t kernel, int rank, const int* rows, const int* cols,
+            uintptr_t diagonal, int dw, int dc)
 {
   fb_kernels[k] = (fb_kernel*)kernel;
+  fb_diagonals[k] = (fb_kernel*)diagonal;
+  fb_dw[k] = dw;
+  fb_dc[k] = dc;
   fb_rank[k] = rank;
   fb_rows[k] = (fb_arg){rows[0], rows[1], rows[2], rows[3], {rows[4], rows[5]}};
   fb_size[k] = rows[0] * rows[1] * rows[2];
@@ -147,9 +174,19 @@ static void fb_run(int k, double* restrict A, const double* restrict w,
                    const int* restrict e, const uint8_t* restrict p, void* d)
 {
   double A4[4096];
-  memset(A4, 0, sizeof(double) * fb_size[k]);
-  fb_kernels[k](A4, w, c, x, e, p, d);
-  fb_apply(A, A4, w, &fb_rows[k], fb_rank[k] == 2 ? &fb_cols[k] : NULL);
+  if (fb_kernels[k])
+  {
+    memset(A4, 0, sizeof(double) * fb_size[k]);
+    fb_kernels[k](A4, w, c, x, e, p, d);
+    fb_apply(A, A4, w, &fb_rows[k], fb_rank[k] == 2 ? &fb_cols[k] : NULL);
+  }
+  if (fb_diagonals[k])
+  {
+    const fb_arg* a = &fb_rows[k];
+    memset(A4, 0, sizeof(double) * a->R * a->n * a->bs4);
+    fb_diagonals[k](A4, w + fb_dw[k], c + fb_dc[k], x, e, p, d);
+    fb_add_D(A, A4, w, a);
+  }
 }
 
 #define FB_WRAP(k)                                                                    \
@@ -266,7 +303,10 @@ class _Libraries:
 def _declare_wrappers(library: ctypes.CDLL) -> None:
     library.fb_wrapper.restype = ctypes.c_void_p
     ints = ctypes.POINTER(ctypes.c_int)
-    library.fb_set.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints]
+    library.fb_set.argtypes = [
+        ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ints, ints, ctypes.c_void_p, ctypes.c_int,
+        ctypes.c_int,
+    ]  # fmt: skip
 
 
 _LIBRARIES = _Libraries(_library_source, "fenicsbeam_nodal_", SLOTS, _declare_wrappers)
@@ -349,11 +389,38 @@ class _Wrapped:
 
 
 @dataclass
+class _Diagonal:
+    """The residual in y whose element vectors' (c, s) rows give a square form's D.
+
+    Its coefficients follow the plan's from ``coefficient`` on, its constants from
+    ``constant`` (doubles) on.
+    """
+
+    form: ufl.Form | FormData
+    ufcx_form: Any
+    module: Any
+    binding: Binding
+    coefficient: int
+    constant: int
+
+
+@dataclass(frozen=True)
+class _Integral:
+    """An integral of a form on x: the y form's (``j``) and the D residual's (``d``)."""
+
+    type: int  # UFCx integral type
+    id: int  # its subdomain id in the form on x
+    j: int | None  # index of the y form's integral (None: D only)
+    d: int | None  # index of the D residual's integral (None: no D)
+
+
+@dataclass
 class _Plan:
     """One form in y, to be made on x's spaces.
 
-    Its coefficients in UFCx order with the groups' y appended, and their offsets in the
-    packed coefficient data.
+    Its coefficients in UFCx order with the groups' y appended (and a square form's D
+    residual's after them), their offsets in the packed coefficient data, and its
+    constants (the D residual's after them).
     """
 
     form: ufl.Form | FormData
@@ -364,13 +431,38 @@ class _Plan:
     n: int  # the compiled form's own coefficients
     offsets: list[int]
     binding: Binding  # the form's data in the module's order
+    constants: list[Any]
+    diagonal: _Diagonal | None
 
-    def integrals(self) -> list[tuple[int, int]]:
-        """(index, UFCx integral type) of each integral, in UFCx order."""
-        offsets = self.ufcx_form.form_integral_offsets
-        return [
-            (j, t) for t in range(len(_RESTRICTIONS)) for j in range(offsets[t], offsets[t + 1])
-        ]
+    def integrals(self) -> list[_Integral]:
+        """The integrals of the form on x, by type then id: the y form's and the D residual's.
+
+        The D residual's integrals are paired with the form's of the same type and (own)
+        subdomain id; one the form lacks gets an id after the form's of its type (-1, all
+        entities, stays first).
+        """
+        form = _ids(self.ufcx_form, self.binding)
+        if self.diagonal is None:
+            return [_Integral(t, m, j, None) for t, m, j, _ in form]
+        D = self.diagonal
+        paired = {(t, own): j for t, _, j, own in form}
+        extra: dict[int, list[tuple[int, int]]] = {}  # type -> (own id, D's index)
+        matched: dict[int, int] = {}  # the form's index -> D's
+        for t, _, d, own in _ids(D.ufcx_form, D.binding):
+            if (t, own) in paired:
+                matched[paired[(t, own)]] = d
+            else:
+                extra.setdefault(t, []).append((own, d))
+        out = []
+        for t in range(len(_RESTRICTIONS)):
+            mine = [(m, j) for tt, m, j, _ in form if tt == t]
+            more = sorted(extra.get(t, []))
+            if more and more[0][0] == -1:  # (all entities: first)
+                out.append(_Integral(t, -1, None, more.pop(0)[1]))
+            out += [_Integral(t, m, j, matched.get(j)) for m, j in mine]
+            top = max([m for m, _ in mine], default=-1)
+            out += [_Integral(t, top + 1 + i, None, d) for i, (_, d) in enumerate(more)]
+        return out
 
     def spec(self, s: _Arg, integral_type: int) -> tuple[int, int, int, int, int, int]:
         """``fb_arg`` of an argument in one integral: R, nodes, bs in y and x, offsets."""
@@ -383,6 +475,19 @@ class _Plan:
             o = self.offsets
             off = [o[k], -1] if R == 1 else [2 * o[k], o[k] + o[k + 1]]
         return (R, s.nodes, s.bs4, s.bs3, off[0], off[1])
+
+
+def _ids(ufcx_form: Any, binding: Binding) -> list[tuple[int, int, int, int]]:
+    """(type, id, index, the form's own id) of each integral of a module's form."""
+    offsets = ufcx_form.form_integral_offsets
+    out = []
+    for t in range(len(_RESTRICTIONS)):
+        name = IntegralType(t).name
+        for j in range(offsets[t], offsets[t + 1]):
+            m = ufcx_form.form_integral_ids[j]
+            own = m if binding.subdomains is None else binding.subdomains.get((name, m), m)
+            out.append((t, m, j, own))
+    return out
 
 
 def _mapped_group(
@@ -402,9 +507,27 @@ def is_mapped(
     return any(_mapped_group(V, x, y) for V in form_data(form).spaces)
 
 
+def diagonal_blocks(J: Any, F_D: Any) -> list[tuple[Any, Any]]:
+    """(Newton-matrix block, the residual in y giving its D) of each block's diagonal.
+
+    ``J``: one form or blocks (nested lists), ``F_D``: one residual or one per block (their
+    forms, form data or anything in their place).
+    """
+    if not isinstance(J, list):
+        return [(J, F_D)]
+    return [(J[i][i], F_D[i]) for i in range(len(J))]
+
+
+def _own_coefficients(ufcx_form: Any, binding: Binding) -> list[Any]:
+    """A module's form's coefficients, in UFCx order."""
+    positions = ufcx_form.original_coefficient_positions
+    return [binding.coefficients[positions[i]] for i in range(ufcx_form.num_coefficients)]
+
+
 def _plan(
     form: ufl.Form | FormData, compiled: dict[int, Compiled],
     x: list[dolfinx.fem.Function], y: list[dolfinx.fem.Function],
+    diagonal: ufl.Form | FormData | None = None,
 ) -> _Plan:  # fmt: skip
     ufcx_form, module, binding = compiled[id(form)]
     specs = []
@@ -417,24 +540,58 @@ def _plan(
             V3 = pair[0].function_space
             specs.append(_Arg(nodes, bs4, _layout(V3)[1], pair[1], V3))
     n = ufcx_form.num_coefficients
-    own = binding.coefficients
-    coefficients = [own[ufcx_form.original_coefficient_positions[i]] for i in range(n)]
+    coefficients = _own_coefficients(ufcx_form, binding)
     for s in specs:
         if s.group is not None and all(s.group is not f for f in coefficients[n:]):
             coefficients.append(s.group)
+    constants = list(binding.constants)
+    D = None
+    if diagonal is not None:
+        d_ufcx, d_module, d_binding = compiled[id(diagonal)]
+        first = sum(c.value.size for c in constants)
+        D = _Diagonal(diagonal, d_ufcx, d_module, d_binding, len(coefficients), first)
+        coefficients += _own_coefficients(d_ufcx, d_binding)
+        constants += d_binding.constants
     sizes = [_layout(f.function_space)[0] * _layout(f.function_space)[1] for f in coefficients]
     offsets = [sum(sizes[:k]) for k in range(len(sizes) + 1)]
-    return _Plan(form, ufcx_form, module, specs, coefficients, n, offsets, binding)
+    return _Plan(form, ufcx_form, module, specs, coefficients, n, offsets, binding, constants, D)
 
 
 def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
-    """A UFCx form like the plan's with the wrapped kernels ``pointers``, y appended."""
+    """A UFCx form like the plan's with the wrapped kernels ``pointers``, y appended.
+
+    With a D residual: its integrals that the plan's form lacks added, its coefficients and
+    constants appended.
+    """
     old, ffi = plan.ufcx_form, plan.module.ffi
     new = ffi.new("ufcx_form*")
-    shared = ("signature", "rank", "num_constants", "constant_ranks", "constant_shapes",
-              "constant_name_map", "form_integral_ids", "form_integral_offsets")  # fmt: skip
-    for field in shared:
+    for field in ("signature", "rank"):
         setattr(new, field, getattr(old, field))
+    D = plan.diagonal
+    integrals_x = plan.integrals()
+    if D is None:
+        for field in ("num_constants", "constant_ranks", "constant_shapes", "constant_name_map",
+                      "form_integral_ids", "form_integral_offsets"):  # fmt: skip
+            setattr(new, field, getattr(old, field))
+    else:
+        forms = (old, D.ufcx_form)
+        ranks = [f.constant_ranks[i] for f in forms for i in range(f.num_constants)]
+        shapes = [f.constant_shapes[i] for f in forms for i in range(f.num_constants)]
+        cnames = [f.constant_name_map[i] for f in forms for i in range(f.num_constants)]
+        counts = [sum(1 for i in integrals_x if i.type == t) for t in range(len(_RESTRICTIONS))]
+        arrays = [
+            ffi.new("int[]", ranks or [0]),
+            ffi.new("int*[]", shapes or [ffi.NULL]),
+            ffi.new("char*[]", cnames or [ffi.NULL]),
+            ffi.new("int[]", [i.id for i in integrals_x] or [0]),
+            ffi.new("int[]", [sum(counts[:t]) for t in range(len(counts) + 1)]),
+        ]
+        keep += arrays
+        new.num_constants = len(ranks)
+        new.constant_ranks = arrays[0]
+        new.form_integral_ids, new.form_integral_offsets = arrays[3:]
+        new.constant_shapes = ffi.cast("const int**", arrays[1])
+        new.constant_name_map = ffi.cast("const char**", arrays[2])
     m = len(plan.coefficients)
     new.num_coefficients = m
     positions = ffi.new("int[]", list(range(m)))
@@ -443,19 +600,31 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
     hashes = ffi.new("uint64_t[]", max(1, old.rank))  # 0: DOLFINx checks no element
     integrals = ffi.new("ufcx_integral*[]", len(pointers))
     keep += [new, positions, names, name_map, hashes, integrals]
-    for j, pointer in enumerate(pointers):
-        was = old.form_integrals[j]
+    for k, (integral, pointer) in enumerate(zip(integrals_x, pointers, strict=True)):
+        j, d = integral.j, integral.d
+        was = old.form_integrals[j] if j is not None else D.ufcx_form.form_integrals[d]  # type: ignore[union-attr]
+        # the form's own as its integral has them, then y, then the D residual's as its
+        # integral has them (DOLFINx packs no coefficient of another mesh in a cell integral)
+        own = [j is not None and bool(was.enabled_coefficients[i]) for i in range(plan.n)]
+        first = m if D is None else D.coefficient
+        theirs = []
+        if D is not None:
+            flags = D.ufcx_form.form_integrals[d].enabled_coefficients if d is not None else None
+            theirs = [
+                flags is not None and bool(flags[i]) for i in range(D.ufcx_form.num_coefficients)
+            ]
+        enabled = ffi.new("bool[]", own + [True] * (first - plan.n) + theirs)
         itg = ffi.new("ufcx_integral*")
-        enabled = ffi.new(
-            "bool[]", [bool(was.enabled_coefficients[i]) for i in range(plan.n)]
-            + [True] * (m - plan.n),
-        )  # fmt: skip
         itg.enabled_coefficients = enabled
         itg.tabulate_tensor_float64 = ffi.cast("ufcx_tabulate_tensor_float64*", pointer)
-        itg.needs_facet_permutations = was.needs_facet_permutations
+        permutations = bool(was.needs_facet_permutations)
+        if d is not None:
+            assert D is not None
+            permutations |= bool(D.ufcx_form.form_integrals[d].needs_facet_permutations)
+        itg.needs_facet_permutations = permutations
         itg.coordinate_element_hash = was.coordinate_element_hash
         itg.domain = was.domain
-        integrals[j] = itg
+        integrals[k] = itg
         keep += [itg, enabled]
     new.original_coefficient_positions = positions
     new.coefficient_name_map = ffi.cast("const char**", name_map)
@@ -464,19 +633,36 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
     return new[0]
 
 
+def _domains(plan: _Plan) -> dict[Any, list[tuple[int, Any]]]:
+    """The entities of each integral of the form on x (the D residual's under their new ids)."""
+    domains = integration_domains(form_data(plan.form), plan.ufcx_form, plan.binding)
+    D = plan.diagonal
+    if D is None:
+        return domains
+    # the D residual's integrals the form lacks: their entities, under their ids on x
+    theirs = integration_domains(form_data(D.form), D.ufcx_form, D.binding)
+    module_id = {j: m for _, m, j, _ in _ids(D.ufcx_form, D.binding)}
+    for integral in plan.integrals():
+        if integral.j is not None or integral.d is None or integral.id == -1:
+            continue  # (-1: DOLFINx finds all entities)
+        kind = IntegralType(integral.type)
+        entities = dict(theirs.get(kind, []))[module_id[integral.d]]
+        found = [*domains.get(kind, []), (integral.id, entities)]
+        domains[kind] = sorted(found, key=lambda pair: pair[0])
+    return domains
+
+
 def _dolfinx_form(plan: _Plan, ufcx_form: Any, entity_maps: list[Any]) -> dolfinx.fem.Form:
     """The DOLFINx form on x (what :func:`dolfinx.fem.form` does, from the y form's data)."""
-    data = form_data(plan.form)
-    subdomains = integration_domains(data, ufcx_form, plan.binding)
     ffi = plan.module.ffi
     cpp = form_cpp_class(dolfinx.default_scalar_type)(
         [ffi.cast("uintptr_t", ffi.addressof(ufcx_form))],
         [s.space._cpp_object for s in plan.specs],
         [c._cpp_object for c in plan.coefficients],
-        [c._cpp_object for c in plan.binding.constants],
-        subdomains,
+        [c._cpp_object for c in plan.constants],
+        _domains(plan),
         [m._cpp_object for m in entity_maps],
-        data.mesh,
+        form_data(plan.form).mesh,
     )
     return dolfinx.fem.Form(cpp, ufcx_form, None, plan.module)
 
@@ -489,8 +675,15 @@ def chain_rule_forms(
     entity_maps: list[Any],
     comm: MPI.Comm,
     cache: Path,
+    diagonals: dict[int, ufl.Form | FormData] | None = None,
 ) -> _Wrapped:
-    """The forms on x of the y ``forms``: their integrals with T_e applied.
+    r"""The forms on x of the y ``forms``: their integrals with T_e applied.
+
+    A square form in ``diagonals`` (the Newton matrix's block of a mapped group) also gets
+    D, the nodal map's second-derivative term, element by element: its kernels add
+    :math:`-\tfrac14 (c_i, s_i)\cdot(r_c, r_s)_i` to each angle's diagonal entry, with
+    :math:`r` the element vector of the given residual in y (linear in it, so the element
+    sums are D). The residual's integrals that the form lacks are added to it.
 
     Args:
         forms: compiled forms in y with an argument of a mapped group (:func:`is_mapped`),
@@ -501,30 +694,41 @@ def chain_rule_forms(
         entity_maps: those of the forms' meshes.
         comm: the communicator (the C module is compiled on rank 0 first).
         cache: the JIT cache folder.
+        diagonals: ``id`` of a square form -> the residual in y giving its D (its compiled
+            code in ``compiled``).
 
     Returns:
         ``forms`` maps ``id`` of each y form to its DOLFINx form on x; the object must
         outlive them.
     """
     wrapped = _Wrapped()
-    plans = [_plan(f, compiled, x, y) for f in forms]
-    jobs = [(plan, j, t) for plan in plans for j, t in plan.integrals()]
+    diagonals = diagonals or {}
+    plans = [_plan(f, compiled, x, y, diagonals.get(id(f))) for f in forms]
+    jobs = [(plan, integral) for plan in plans for integral in plan.integrals()]
     if not jobs:
         return wrapped
     slots = _LIBRARIES.acquire(len(jobs), comm, cache)
     numbers = [(_LIBRARIES.loaded.index(lib), k) for lib, k in slots]
     weakref.finalize(wrapped, _LIBRARIES.release, numbers)
     pointers = []
-    for (plan, j, t), (library, k) in zip(jobs, slots, strict=True):
-        specs = [plan.spec(s, t) for s in plan.specs]
+    for (plan, integral), (library, k) in zip(jobs, slots, strict=True):
+        specs = [plan.spec(s, integral.type) for s in plan.specs]
         size = int(np.prod([s[0] * s[1] * s[2] for s in specs]))
         if size > _MAX_TENSOR or any(s[0] * s[1] * s[3] > _MAX_ROWS for s in specs):
             raise ValueError(f"half-angle: an element tensor of {size} entries is too large")
         rows = (ctypes.c_int * 6)(*specs[0])
         cols = (ctypes.c_int * 6)(*(specs[1] if len(specs) == 2 else [0] * 6))
-        integral = plan.ufcx_form.form_integrals[j]
-        kernel = int(plan.module.ffi.cast("uintptr_t", integral.tabulate_tensor_float64))
-        library.fb_set(k, kernel, len(specs), rows, cols)
+        kernel = diagonal = dw = dc = 0
+        if integral.j is not None:
+            kernel = _pointer(plan.module, plan.ufcx_form.form_integrals[integral.j])
+        D = plan.diagonal
+        if integral.d is not None:
+            assert D is not None
+            diagonal = _pointer(D.module, D.ufcx_form.form_integrals[integral.d])
+            # (interior facets: each coefficient's two restrictions side by side)
+            dw = _RESTRICTIONS[integral.type] * plan.offsets[D.coefficient]
+            dc = D.constant
+        library.fb_set(k, kernel, len(specs), rows, cols, diagonal, dw, dc)
         pointers.append(int(library.fb_wrapper(k)))
         wrapped.keep.append(library)
     k = 0
@@ -534,3 +738,8 @@ def chain_rule_forms(
         k += count
         wrapped.forms[id(plan.form)] = _dolfinx_form(plan, ufcx_form, entity_maps)
     return wrapped
+
+
+def _pointer(module: Any, integral: Any) -> int:
+    """The address of a UFCx integral's float64 kernel."""
+    return int(module.ffi.cast("uintptr_t", integral.tabulate_tensor_float64))

@@ -160,10 +160,11 @@ class Recipe:
     def forms(self, problem: Any, entity_maps: list[Any], cache: Path) -> tuple[Any, ...]:
         """The DOLFINx forms of ``problem``, a problem of this recipe's structure (collective).
 
-        The residual, the Newton matrix and the half-angle D residual, nested as the plans,
-        and what must outlive them: a planar half-angle problem's residual and matrix on
-        Newton's unknowns by the chain rule (:func:`.nodal.chain_rule_forms`, whose wrappers
-        are returned last; ``None`` elsewhere). ``cache``: the JIT cache's folder (the
+        The residual and the Newton matrix, nested as the plans, and what must outlive them:
+        a planar half-angle problem's residual and matrix on Newton's unknowns by the chain
+        rule, the matrix with the nodal map's D from the plans' third, the D residual
+        (:func:`.nodal.chain_rule_forms`, whose wrappers are returned last; ``None``
+        elsewhere). ``cache``: the JIT cache's folder (the
         wrappers' libraries).
         """
         objects = problem.form_objects()
@@ -181,25 +182,30 @@ class Recipe:
             x, y = problem.unknowns, problem.form_unknowns
             whole: list[Any] = leaves([F, J])
             mapped = [m.pieces[0] for m in whole if nodal.is_mapped(m.pieces[0][0], x, y)]
+            pairs = [
+                (a.pieces[0], r.pieces[0]) for a, r in nodal.diagonal_blocks(J, F_D)
+                if a is not None and r is not None and nodal.is_mapped(a.pieces[0][0], x, y)
+            ]  # fmt: skip
+            kernels = {id(d): c for d, c in [*mapped, *(r for _, r in pairs)]}
             comm = problem.beam_mesh.comm
             wrapped = nodal.chain_rule_forms(
-                [d for d, _ in mapped], {id(d): c for d, c in mapped}, x, y, entity_maps, comm,
-                cache,
+                [d for d, _ in mapped], kernels, x, y, entity_maps, comm, cache,
+                {id(a[0]): r[0] for a, r in pairs},
             )  # fmt: skip
 
-        def create(m: Any, on_x: bool) -> Any:
+        def create(m: Any) -> Any:
             if isinstance(m, list):
-                return [create(g, on_x) for g in m]
+                return [create(g) for g in m]
             if m is None:
                 return None
             if m.split:
                 return create_form(m.pieces[0][0], Split(m.pieces), entity_maps, cache)
             ((data, code),) = m.pieces
-            if on_x and wrapped is not None and id(data) in wrapped.forms:
+            if wrapped is not None and id(data) in wrapped.forms:
                 return wrapped.forms[id(data)]
             return create_form(data, code, entity_maps, cache)
 
-        return create(F, True), create(J, True), create(F_D, False), wrapped
+        return create(F), create(J), wrapped
 
 
 @dataclass(frozen=True)

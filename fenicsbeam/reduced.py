@@ -16,33 +16,26 @@ from :math:`\theta` to :math:`(c, s)`), the chain rule gives
           D_{\theta_i\theta_i} = \frac{\partial^2\phi}{\partial\theta_i^2}\cdot R_{y,i}
           = -\tfrac14 (c_i, s_i)\cdot (R_{c,i}, R_{s,i}).
 
-:mod:`fenicsbeam.nodal` applies :math:`T` element by element inside the kernels, so DOLFINx
-assembles :math:`R_x` and :math:`T^T J_y T` on x's spaces; :class:`HalfAngleNewton` keeps
-:math:`y` in step with :math:`x` in the SNES callbacks and adds :math:`D` (a vector
-assembled in y). :class:`HalfAnglePredictor` is the ``"mip"`` tangent's predictor in x.
+:mod:`fenicsbeam.nodal` applies :math:`T` element by element inside the kernels, and adds
+:math:`D` there too (linear in :math:`R_y`: a sum of element terms), so DOLFINx assembles
+:math:`R_x` and :math:`J_x` on x's spaces. The SNES callbacks
+(:class:`fenicsbeam.assembly.Callbacks`) keep :math:`y` in step with :math:`x` (a
+:class:`NodalMap` after each assignment); :class:`HalfAnglePredictor` is the ``"mip"``
+tangent's predictor in x (with it, :math:`D` is read from the residual of the predicted
+stresses).
 """
 
 from __future__ import annotations
 
-import weakref
 from typing import Any
 
-from petsc4py import PETSc
-
 import dolfinx.fem
-import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
 
-from fenicsbeam.assembly import VectorAssembly
 from fenicsbeam.problem import StressPredictor
 
-__all__ = ["HalfAngleNewton", "HalfAnglePredictor", "NodalMap"]
-
-_INSERT: Any = PETSc.InsertMode.INSERT
-_ADD: Any = PETSc.InsertMode.ADD
-_FORWARD: Any = PETSc.ScatterMode.FORWARD
-_REVERSE: Any = PETSc.ScatterMode.REVERSE
+__all__ = ["HalfAnglePredictor", "NodalMap"]
 
 
 class NodalMap:
@@ -109,116 +102,3 @@ class HalfAnglePredictor(StressPredictor):
             np.multiply(phi.s, sc, out=sc)
             sc *= -0.5
             last[:] = x
-
-
-class HalfAngleNewton:
-    r"""The callbacks of a SNES on x whose forms are the element-level chain rule.
-
-    :mod:`fenicsbeam.nodal` gives :math:`R_x` and :math:`T^T J_y T`; the SNES callbacks
-    (:class:`fenicsbeam.assembly.Callbacks`) set :math:`y = \phi(x)` (``sync``) after each
-    assignment of x and move the ``"mip"`` predictor before each Newton matrix; this adds
-    after each Newton matrix the diagonal
-    :math:`D_{\theta_i\theta_i} = -\tfrac14 (c_i, s_i)\cdot(R_c, R_s)_i` from the vector
-    ``F_D`` in y (the residual, or with ``"mip"`` the residual of the predicted stresses).
-
-    Args:
-        snes: the SNES of a ``NonlinearProblem`` on ``x``, its callbacks installed.
-        x, y: Newton's and the forms' functions, per block.
-        F_D: compiled forms in y giving D (one per block, or one form).
-        bcs: the Dirichlet conditions on x (a list that may change in place).
-        kind: ``"mpi"`` for blocks, ``None`` for one block.
-    """
-
-    def __init__(
-        self,
-        snes: PETSc.SNES,
-        x: list[dolfinx.fem.Function],
-        y: list[dolfinx.fem.Function],
-        F_D: Any,
-        *,
-        bcs: list[dolfinx.fem.DirichletBC],
-        kind: str | None,
-    ):
-        """Wrap the SNES's Newton-matrix callback (collective)."""
-        self._x, self._y, self._bcs = x, y, bcs
-        spaces = [f.function_space for f in y]
-        self._by = dolfinx.fem.petsc.create_vector(spaces if kind else spaces[0], kind=kind)
-        self._assemble_D = VectorAssembly(F_D, self._by.getAttr("_blocks") if kind else None)
-        self._mapped = [a is not b for a, b in zip(x, y, strict=True)]
-        owned = [
-            f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
-            for f in x
-        ]
-        owned_y = [
-            f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
-            for f in y
-        ]
-        self._offsets = np.cumsum([0, *owned])
-        self._offsets_y = np.cumsum([0, *owned_y])
-        self._bc_key: tuple[int, ...] | None = None
-        me = weakref.ref(self)
-        matrices: Any = snes.getJacobian()
-        A, P, (jacobian, j_args, j_kwargs) = matrices
-
-        # a closure on a weak reference: the SNES must not keep this alive
-        def matrix(snes: PETSc.SNES, state: PETSc.Vec, J: PETSc.Mat, Pm: PETSc.Mat) -> None:
-            jacobian(snes, state, J, Pm, *j_args, **j_kwargs)
-            newton = me()
-            assert newton is not None
-            newton._add_diagonal(J)
-
-        snes.setJacobian(matrix, A, P)
-
-    def _constrained(self) -> npt.NDArray[np.bool_]:
-        """Owned x entries under a Dirichlet condition (recomputed when the list changes)."""
-        key = tuple(id(bc) for bc in self._bcs)
-        if key != self._bc_key:
-            self._bc_key = key
-            mask = np.zeros(self._offsets[-1], dtype=bool)
-            for k, u in enumerate(self._x):
-                V = u.function_space._cpp_object
-                for bc in self._bcs:
-                    if V.contains(bc.function_space):
-                        dofs, first_ghost = bc.dof_indices()
-                        mask[self._offsets[k] + dofs[:first_ghost]] = True
-            self._mask = mask
-        return self._mask
-
-    def _add_diagonal(self, J: PETSc.Mat) -> None:
-        """J += D at the current state (after the chain-rule matrix is assembled)."""
-        by = self._by
-        self._assemble_D(by)
-        by.ghostUpdate(addv=_ADD, mode=_REVERSE)
-        r = by.getArray(readonly=True)
-        if getattr(self, "_d", None) is None:
-            self._d = J.createVecLeft()
-            self._values = np.zeros(self._offsets[-1])
-            self._scratch = np.zeros(self._offsets[-1])
-            # per mapped block: its rows of D (views of the values), the (c, s) of its owned
-            # nodes (y = phi(x): the current state's, set at every assignment of x) and
-            # their rows in r
-            self._angles = []
-            for k, (mapped, w) in enumerate(zip(self._mapped, self._y, strict=True)):
-                if mapped:
-                    begin, end = self._offsets[k] + 2, self._offsets[k + 1]
-                    first, last = self._offsets_y[k], self._offsets_y[k + 1]
-                    ys = w.x.array.reshape(-1, 4)[: (last - first) // 4]
-                    self._angles.append((
-                        self._values[begin:end:3], self._scratch[begin:end:3], ys[:, 2],
-                        ys[:, 3], slice(first + 2, last, 4), slice(first + 3, last, 4),
-                    ))  # fmt: skip
-        for rows, scratch, c, s, rc, rs in self._angles:
-            np.multiply(c, r[rc], out=rows)
-            np.multiply(s, r[rs], out=scratch)
-            rows += scratch
-            rows *= -0.25
-        self._values[self._constrained()] = 0.0  # (rows of 1 there)
-        self._d.array_w[:] = self._values
-        J.setDiagonal(self._d, addv=_ADD)
-
-    def __del__(self) -> None:
-        """Destroy the PETSc vectors made here."""
-        for name in ("_by", "_d"):
-            v = getattr(self, name, None)
-            if v is not None:
-                v.destroy()

@@ -32,7 +32,6 @@ from fenicsbeam.arclength import ArcLength
 from fenicsbeam.assembly import Callbacks, create_matrix
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
-from fenicsbeam.reduced import HalfAngleNewton
 from fenicsbeam.scene import Scene
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
@@ -153,12 +152,11 @@ class Solver:
         # a problem of a structure set up before: its forms from the recipe, without UFL
         key = recipe.key(problem, jit)
         found = recipe.find(key, comm)
-        F_D: Any = []
         if found is not None and recipe.mode() != "check":
-            self.F, self.J, F_D, self._chain_rule = found.forms(problem, maps, cache_dir())
+            self.F, self.J, self._chain_rule = found.forms(problem, maps, cache_dir())
             symmetric_tangent = found.symmetric_tangent
         else:
-            self.F, self.J, F_D = self._forms(jit, found, key)
+            self.F, self.J = self._forms(jit, found, key)
             symmetric_tangent = problem.symmetric_tangent
         t1 = time.perf_counter()
         self.linear_solver = self._linear_solver(problem)
@@ -207,11 +205,6 @@ class Solver:
             before_matrix=problem.predictor.advance if problem.uses_mip else None,
         )  # fmt: skip
         self._callbacks.install(self.snes, self._nlp.A)
-        if problem.reduced:  # Newton on the nodal angles (planar "half-angle"): adds D
-            self._half_angle = HalfAngleNewton(
-                self.snes, problem.unknowns, problem.form_unknowns, F_D, bcs=problem.bcs,
-                kind=None if kind == "baij" else kind,
-            )  # fmt: skip
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
         # A closure, not a bound method: the SNES must not keep the solver alive.
@@ -222,7 +215,7 @@ class Solver:
         self.timings = {"compile": t1 - t0, "setup": time.perf_counter() - t1}
 
     def _forms(self, jit: dict[str, Any], found: recipe.Recipe | None, key: Any) -> Any:
-        """The DOLFINx residual, Newton matrix and half-angle D residual, through UFL.
+        """The DOLFINx residual and Newton matrix, through UFL.
 
         With a ``found`` recipe (``FENICSBEAM_RECIPES=check``) the forms are checked against
         it and made from it; else recorded as the recipe of ``key`` where it has one.
@@ -266,8 +259,8 @@ class Solver:
         if key is not None:
             recipe.record(key, problem, [F, J, F_D], compiled)
         if problem.reduced:  # the same kernels with the chain rule, on Newton's spaces
-            F, J, self._chain_rule = self._chain_rule_forms(F, J, compiled)
-        return jit_forms.forms([F, J, F_D], [], jit, maps, comm, compiled)
+            F, J, self._chain_rule = self._chain_rule_forms(F, J, F_D, compiled)
+        return jit_forms.forms([F, J], [], jit, maps, comm, compiled)
 
     def _group_ranges(self) -> list[tuple[int, int]]:
         """The groups' owned parts of Newton's vectors (local array ranges)."""
@@ -337,17 +330,24 @@ class Solver:
 
         return limit
 
-    def _chain_rule_forms(self, F: Any, J: Any, compiled: dict[int, Any]) -> tuple[Any, Any, Any]:
+    def _chain_rule_forms(
+        self, F: Any, J: Any, F_D: Any, compiled: dict[int, Any]
+    ) -> tuple[Any, Any, Any]:
         """The residual and Newton matrix on Newton's unknowns from those in y (nodal.py).
 
-        Forms without an argument of a mapped group are left as they are.
+        The mapped groups' diagonal blocks get the nodal map's term D from ``F_D``. Forms
+        without an argument of a mapped group are left as they are.
         """
         x, y = self.problem.unknowns, self.problem.form_unknowns
         mapped = [f for f in jit_forms.leaves([F, J]) if nodal.is_mapped(f, x, y)]
-        kernels = {id(f): compiled[id(f)] for f in mapped}
+        diagonals = {
+            id(a): r for a, r in nodal.diagonal_blocks(J, F_D)
+            if a is not None and r is not None and nodal.is_mapped(a, x, y)
+        }  # fmt: skip
+        kernels = {id(f): compiled[id(f)] for f in [*mapped, *diagonals.values()]}
         wrapped = nodal.chain_rule_forms(
             mapped, kernels, x, y, self.problem.entity_maps, self.problem.beam_mesh.comm,
-            cache_dir(),
+            cache_dir(), diagonals,
         )  # fmt: skip
 
         def on_x(f: Any) -> Any:

@@ -522,6 +522,15 @@ def test_stability_counts_the_modes_in_the_plane(rotation):
     assert all(counts[load] == modes for load, modes in expected.items()), counts
 
 
+def _constrained(solver: Solver) -> np.ndarray:
+    """Owned entries of Newton's vectors under a Dirichlet condition."""
+    callbacks, b = solver._callbacks, solver._nlp.b
+    callbacks._conditions()
+    mask = np.zeros(b.getLocalSize(), dtype=bool)
+    mask[callbacks._owned_conditions(b)[0]] = True
+    return mask
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("name", ["elastica", "report_chain", "tilted_chain"])
 def test_half_angle_newton_matrix_is_the_derivative(name):
@@ -539,7 +548,7 @@ def test_half_angle_newton_matrix_is_the_derivative(name):
     problem.set_load_factor(0.7)
     x = nlp.x
     rng = np.random.default_rng(7 + x.getOwnershipRange()[0])
-    free = ~solver._half_angle._constrained()
+    free = ~_constrained(solver)
     kinds = np.full(x.getLocalSize(), 2)  # multipliers
     offset = 0
     for g in problem.groups:
