@@ -984,9 +984,10 @@ class PlanarProblem(ChainProblem):
             fixed: dict[int, list[int]] = {}
             for s in self.scene.supports:
                 b = self._index[s.beam]
+                if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
+                    continue
                 v = bm.end_vertices.get((b, s.at))
-                in_group = bm.beam_group[b] == g.group.index and v is not None
-                vertices = [int(g.group.vertex_to_sub[v])] if in_group and v is not None else []
+                vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
                 comps = list(rot.nodal_identity) if s.kind == "clamp" else [0, 1]
                 for c in comps:
                     fixed.setdefault(c, []).extend(vertices)

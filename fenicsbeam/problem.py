@@ -29,7 +29,6 @@ on the unknowns instead of a multiplier.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -778,7 +777,20 @@ class ChainProblem:
         """
         if not self.has_soft_rotations(ratio):
             return 0.0
-        limit = ratio * self.spring_scale()
+        stiffness, swing = self._swings()
+        soft = stiffness < ratio * self.spring_scale()
+        return float(swing[soft].max(initial=0.0))
+
+    def _swings(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Per spring (a joint's softest rotational one, a pivot's): stiffness and swing.
+
+        See :meth:`soft_swing`; made once per scene (the solver asks twice per solve), the
+        springs' moments at once (one ``np.cross`` a spring made a 100-link chain's solve
+        16 ms longer).
+        """
+        kept = self.__dict__.get("_swing_of")
+        if kept is not None and kept[0] is self.scene:
+            return kept[1]
         scene, curves = self.scene, self.beam_mesh.curves
         index = self._index
         count = len(scene.beams)
@@ -819,28 +831,39 @@ class ChainProblem:
         for i in order:
             if parent[i] >= 0:
                 root[i] = root[parent[i]]
-
-        def turn(i: int, about: npt.NDArray[np.float64], axis: Any, k: float) -> float:
-            m = moment[i] - np.cross(about, force[i])  # beyond, about the spring's point
-            size = float(
-                np.linalg.norm(m) if axis is None else abs(np.dot(m, axis)) / np.linalg.norm(axis)
-            )
-            return size / k if k > 0 else (math.inf if size > 0 else 0.0)
-
-        swing = 0.0
+        # the springs: the links beyond them, the points they turn about, their unit axes
+        # (0: a spherical joint, the whole moment) and stiffnesses
+        beyond, about, axes, stiffness = [], [], [], []
         for j in scene.joints:
             values = KINDS[j.kind].springs(j)
-            soft = [values[n] for n in self._ROTATIONAL if n in values and values[n] < limit]
+            rotational = [values[n] for n in self._ROTATIONAL if n in values]
             child = index[j.child]
-            if soft and not supports[child]:  # (held beyond the joint too: no swing)
+            if rotational and not supports[child]:  # (held beyond the joint too: no swing)
                 axis = None if j.kind == "spherical" else KINDS[j.kind].hinge_axis(j)
-                swing = max(swing, turn(child, ends[(j.child, "start")], axis, min(soft)))
+                beyond.append(child)
+                about.append(ends[(j.child, "start")])
+                axes.append(axis)
+                stiffness.append(min(rotational))
         for sup in scene.supports:
             r = root[index[sup.beam]]
-            if sup.kind == "pivot" and sup.stiffness < limit and supports[r] == 1:
-                axis = sup.axis if sup.axis is not None else (0.0, 0.0, 1.0)
-                swing = max(swing, turn(r, ends[(sup.beam, sup.at)], axis, sup.stiffness))
-        return swing
+            if sup.kind == "pivot" and supports[r] == 1:
+                beyond.append(r)
+                about.append(ends[(sup.beam, sup.at)])
+                axes.append(sup.axis if sup.axis is not None else (0.0, 0.0, 1.0))
+                stiffness.append(sup.stiffness)
+        k = np.array(stiffness, dtype=np.float64)
+        swing = np.zeros(len(k))
+        if len(k):
+            rows = np.array(beyond, dtype=np.int64)
+            m = moment[rows] - np.cross(np.array(about), force[rows])  # about the spring
+            unit = np.array([np.zeros(3) if a is None else np.asarray(a) / np.linalg.norm(a)
+                             for a in axes])  # fmt: skip
+            spherical = np.array([a is None for a in axes])
+            size = np.where(spherical, np.linalg.norm(m, axis=1), np.abs((m * unit).sum(axis=1)))
+            free = np.where(size > 0, np.inf, 0.0)  # (a free spring the load turns: infinite)
+            swing = np.where(k > 0, size / np.where(k > 0, k, 1.0), free)
+        self._swing_of = (scene, (k, swing))
+        return k, swing
 
     @property
     def form_unknowns(self) -> list[dolfinx.fem.Function]:
@@ -1408,9 +1431,10 @@ class BeamProblem(ChainProblem):
             fixed: dict[tuple[int, ...], list[int]] = {}
             for s in self.scene.supports:
                 b = self._index[s.beam]
+                if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
+                    continue
                 v = bm.end_vertices.get((b, s.at))
-                in_group = bm.beam_group[b] == g.group.index and v is not None
-                vertices = [int(g.group.vertex_to_sub[v])] if in_group and v is not None else []
+                vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
                 comps: list[tuple[int, ...]] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2)]
                 if s.kind == "clamp":
                     comps += [(1, 0), (1, 3), (2,)]
