@@ -725,6 +725,7 @@ def chain_rule_forms(
         if integral.d is not None:
             assert D is not None
             diagonal = _pointer(D.module, D.ufcx_form.form_integrals[integral.d])
+            wrapped.keep.append(D.module)  # (its kernels are called by the wrappers)
             # (interior facets: each coefficient's two restrictions side by side)
             dw = _RESTRICTIONS[integral.type] * plan.offsets[D.coefficient]
             dc = D.constant

@@ -784,9 +784,9 @@ class ChainProblem:
     def _swings(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Per spring (a joint's softest rotational one, a pivot's): stiffness and swing.
 
-        See :meth:`soft_swing`; made once per scene (the solver asks twice per solve), the
-        springs' moments at once (one ``np.cross`` a spring made a 100-link chain's solve
-        16 ms longer).
+        See :meth:`soft_swing`. Made once per scene (the solver asks twice per solve), the
+        springs' moments all at once: a ``np.cross`` per spring, twice per solve, cost the
+        100-link chain's solve 4 ms (``bench_scenes.py``: 78.9 -> 75.1 ms).
         """
         kept = self.__dict__.get("_swing_of")
         if kept is not None and kept[0] is self.scene:
