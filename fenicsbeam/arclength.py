@@ -57,6 +57,13 @@ class ArcLength:
         self.dx = self.x.duplicate()  # increment of the step
         self._tmp = self.x.duplicate()
         self.weights = self._weights()
+        # Forces alone (no moment, whose work turns with the rotation in 3D) on the model's
+        # own forms: the loads' work is linear in the displacements, so P does not depend on
+        # x and is assembled once, at the start (one residual per iteration instead of two:
+        # Lee's frame, 438 residuals for its 167 iterations before)
+        loads = solver.problem.scene.loads
+        self._fixed_load = solver._model_forms and not any(any(ld.moment) for ld in loads)
+        self._has_load = False
 
     def _weights(self) -> PETSc.Vec:
         """1 / L on displacements, 1 on rotation components, 0 on multipliers."""
@@ -86,13 +93,19 @@ class ArcLength:
 
     # -- assembly at (x, load factor) ------------------------------------------------------
     def _residual(self, load_factor: float) -> float:
-        """F(x, lambda) into ``self.F`` and P(x) into ``self.P``; returns |F|."""
+        """F(x, lambda) into ``self.F`` and P(x) into ``self.P``; returns |F|.
+
+        (P once, at the first call, when it does not depend on x.)
+        """
         problem, snes = self.solver.problem, self.solver.snes
-        problem.set_load_factor(load_factor + 1.0)
-        snes.computeFunction(self.x, self.P)
+        if not self._has_load:
+            problem.set_load_factor(load_factor + 1.0)
+            snes.computeFunction(self.x, self.P)
         problem.set_load_factor(load_factor)
         snes.computeFunction(self.x, self.F)
-        self.P.aypx(-1.0, self.F)  # P = F(x, lambda) - F(x, lambda + 1)
+        if not self._has_load:
+            self.P.aypx(-1.0, self.F)  # P = F(x, lambda) - F(x, lambda + 1)
+            self._has_load = self._fixed_load
         return _norm(self.F)
 
     def _factor(self) -> PETSc.KSP:

@@ -139,6 +139,8 @@ class Solver:
     def __init__(self, problem: BeamProblem, *, petsc_options: dict[str, Any] | None = None):
         """Compile the forms and create the SNES (collective)."""
         self.problem = problem
+        # the forms are the model's own (no energy added, none read or replaced before)
+        self._model_forms = not problem._own_forms()
         opts = problem.scene.solver
         t0 = time.perf_counter()
         jit = jit_options()

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from cases import cantilever, isotropic
 
+from fenicsbeam.arclength import ArcLength
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import Section, parse_scene
 from fenicsbeam.solver import Solver, solve
@@ -111,6 +112,40 @@ def test_arclength_reaches_the_load_path_answer():
         assert report.steps[-1].load_factor == 1.0
         tips[path] = problem.end_state("beam", "end")[0]
     assert np.allclose(tips["load"], tips["arclength"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.mpi
+def test_the_arc_length_assembles_the_load_of_forces_once():
+    """Forces alone: P = F(x, l) - F(x, l + 1) at the answer is P at the start (the arc length
+    assembles it once); with a 3D moment, or an added energy, P is assembled at every
+    iteration, and the arc length still lands on the load path's answer."""
+    solver = Solver(BeamProblem(elastica("arclength")))
+    start = ArcLength(solver)
+    start._residual(0.0)
+    assert start._fixed_load and start._has_load
+    report = solver.solve()
+    assert report.converged, report.message
+    end = ArcLength(solver)  # (P assembled afresh, at the answer)
+    end._residual(1.0)
+    scale = start.P.norm()
+    assert scale > 0 and (end.P - start.P).norm() < 1e-12 * scale
+    turned = cantilever(
+        elements=8, degree=2, section=isotropic(EI=1.0, EA=1e4, GA=1e4),
+        moment=(0.0, 0.0, 0.5 * math.pi), force=(0.0, 0.0, 0.2), steps=4,
+    )  # fmt: skip
+    tips = {}
+    for path in ("load", "arclength"):
+        scene = dataclasses.replace(turned, solver=dataclasses.replace(turned.solver, path=path))
+        problem = BeamProblem(scene)
+        solver = Solver(problem)
+        assert not ArcLength(solver)._fixed_load
+        report = solver.solve()
+        assert report.converged, report.message
+        tips[path] = problem.end_state("beam", "end")[0]
+    assert np.allclose(tips["load"], tips["arclength"], rtol=0, atol=1e-9)
+    extended = BeamProblem(elastica("arclength"))
+    extended.add_energy(0.0 * extended.jac * extended.groups[0].dx)
+    assert not ArcLength(Solver(extended))._fixed_load
 
 
 def deep_arch(elements: int):
