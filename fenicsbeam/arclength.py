@@ -1,7 +1,8 @@
 r"""Crisfield's cylindrical arc-length continuation: limit points, snap-through, snap-back.
 
 The residual is affine in the load factor, :math:`F(x, \lambda) = F(x, 0) - \lambda P(x)`
-(every load is scaled by :math:`\lambda`; follower loads make :math:`P` depend on :math:`x`).
+(every load is scaled by :math:`\lambda`; moments, whose work turns with the rotation, make
+:math:`P` depend on :math:`x`; with forces alone it is assembled once).
 With :math:`\lambda` an unknown, each step adds the constraint
 
 .. math::
@@ -59,8 +60,7 @@ class ArcLength:
         self.weights = self._weights()
         # Forces alone (no moment, whose work turns with the rotation in 3D) on the model's
         # own forms: the loads' work is linear in the displacements, so P does not depend on
-        # x and is assembled once, at the start (one residual per iteration instead of two:
-        # Lee's frame, 438 residuals for its 167 iterations before)
+        # x and is assembled once, at the start (one residual per iteration, not two)
         loads = solver.problem.scene.loads
         self._fixed_load = solver._model_forms and not any(any(ld.moment) for ld in loads)
         self._has_load = False

@@ -43,9 +43,8 @@ class NodalMap:
 
     ``x`` holds (u1, u2, theta) rows, ``y`` (u1, u2, c, s) rows, as many (``y`` may have
     more: those rows are left alone); a call sets y's rows from x's, c and s the cosine
-    and sine of theta / 2. Called at every
-    assignment of Newton's iterate, where the views and the scratch array, made at each
-    call, were most of its time.
+    and sine of theta / 2. It runs at every assignment of Newton's iterate, where making
+    the views and the scratch array at each call was most of its time.
     """
 
     def __init__(self, x: npt.NDArray[Any], y: npt.NDArray[Any]):
