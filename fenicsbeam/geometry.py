@@ -55,8 +55,8 @@ def lagrange_element(degree: int, shape: tuple[int, ...] = ()) -> basix.ufl._Ele
 
     The nodal quadrature of the rotation gauge (see :mod:`fenicsbeam.problem`) needs the
     nodes to coincide with the Gauss-Lobatto-Legendre points (so for degree 3, the
-    ``gll_warped`` variant). Made once per process (an element is a description: every
-    problem shares it; making one took 65 us, a set-up asked for a dozen).
+    ``gll_warped`` variant). Made once per process: an element is a description, every
+    problem can share it, and a set-up asks for a dozen.
     """
     return basix.ufl.element(
         "Lagrange",
