@@ -76,6 +76,24 @@ def _element(
     return basix.ufl.element(family, name, degree, shape=shape, dtype=np.float64)
 
 
+def _functionspace(
+    mesh: dolfinx.mesh.Mesh, element: basix.ufl._ElementBase
+) -> dolfinx.fem.FunctionSpace:
+    """``dolfinx.fem.functionspace(mesh, element)`` for an element of the mesh's cell.
+
+    The same objects, without what DOLFINx's function does around them for any input: it
+    tries ``element`` as ``(family, degree)`` (an exception) and compares the UFL cells of
+    element and mesh (new ``ufl.Cell`` objects), which costs more than the dofmap of a beam
+    (collective, as DOLFINx's).
+    """
+    assert element.cell_type.name == mesh.topology.cell_type.name, "the element's cell"
+    dtype = mesh.geometry.x.dtype
+    fe = dolfinx.fem.element.finiteelement(mesh.topology.cell_type, element, dtype)
+    dofmap = dolfinx.cpp.fem.create_dofmap(mesh.comm, mesh.topology._cpp_object, fe._cpp_object)
+    cpp = dolfinx.cpp.fem.FunctionSpace_float64(mesh._cpp_object, fe._cpp_object, dofmap)
+    return dolfinx.fem.FunctionSpace(mesh, element, cpp)
+
+
 def colour_beams(scene: Scene) -> tuple[list[int], list[int]]:
     """Group of each beam, and slot of each joint among the joints at its vertex.
 
@@ -193,7 +211,7 @@ class BeamMesh:
         if V is None:
             if isinstance(element, tuple):  # (family, degree[, shape]): the process's element
                 element = _element(mesh.topology.cell_type, *element)
-            V = self._spaces[key] = dolfinx.fem.functionspace(mesh, element)
+            V = self._spaces[key] = _functionspace(mesh, element)
         return V
 
     @property
@@ -260,9 +278,11 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
     children = collections.Counter(j.parent for j in scene.joints)
     links = max(1 + max(children[b.name] for b in scene.beams), 2)
     element = ufl.Mesh(basix.ufl.element("Lagrange", "interval", 1, shape=(3,)))
-    partitioner = dolfinx.mesh.create_cell_partitioner(  # type: ignore[call-arg]
-        dolfinx.mesh.GhostMode.shared_facet, links
-    )
+    partitioner = None  # (one rank: the same mesh without a partitioner's graph, 0.3 ms less)
+    if comm.size > 1:
+        partitioner = dolfinx.mesh.create_cell_partitioner(  # type: ignore[call-arg]
+            dolfinx.mesh.GhostMode.shared_facet, links
+        )
     if comm.rank == 0:
         msh = dolfinx.mesh.create_mesh(comm, cells, element, x_nodes, partitioner, links)
     else:

@@ -214,7 +214,14 @@ class SolverOptions:
         steps: number of equal load increments (cut automatically on failure).
         max_iterations: Newton iterations per load step before the step is cut.
         max_cuts: how many times one load step may be halved.
-        rtol: relative residual tolerance of each load step.
+        rtol: relative residual tolerance of the answer: the residual below ``rtol`` times
+            the full load's residual in the reference configuration.
+        step_rtol: under load control, the load steps before the last are solved to a
+            residual of ``step_rtol`` times their load increment's (relative like ``rtol``)
+            when nothing reads them: no ``on_step`` callback and no ``stability``. Their
+            state starts the next step, whose Newton solve removes the rest with its own
+            iterations: the same answer in fewer iterations. 0 solves every step to
+            ``rtol``, as are the steps that are read (the load path a callback records).
         stol: relative Newton step tolerance (below the residual's round-off floor).
         linear_solver: LU of the Newton systems: ``"petsc"`` (PETSc's own, serial, banded
             ordering; the fastest on single beams), ``"mumps"`` (any problem, parallel), or
@@ -251,6 +258,7 @@ class SolverOptions:
     max_iterations: int = 25
     max_cuts: int = 8
     rtol: float = 1e-10
+    step_rtol: float = 1e-2
     stol: float = 1e-12
     linear_solver: Literal["auto", "petsc", "mumps"] = "auto"
     path: Literal["load", "arclength"] = "load"
@@ -575,6 +583,7 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
         optional=(
             *_SOLVER_INTS,
             *_SOLVER_FLOATS,
+            "step_rtol",
             "linear_solver",
             "path",
             "stability",
@@ -590,6 +599,10 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
     for key in _SOLVER_FLOATS:
         if key in table:
             options[key] = _positive(table[key], where, key)
+    if "step_rtol" in table:
+        options["step_rtol"] = _positive(table["step_rtol"], where, "step_rtol", allow_zero=True)
+        if options["step_rtol"] >= 1:
+            where.fail(f"'step_rtol' must be below 1, got {options['step_rtol']:g}", "step_rtol")
     if "linear_solver" in table:
         options["linear_solver"] = _choice(
             table["linear_solver"], where, "linear_solver", ("auto", "petsc", "mumps")
@@ -944,7 +957,7 @@ def check_scene(scene: Scene) -> None:
 
 
 #: Solver options read at each solve, not at the set-up: another case may change them.
-CASE_OPTIONS = ("steps", "max_iterations", "max_cuts", "rtol", "stol", "max_steps")
+CASE_OPTIONS = ("steps", "max_iterations", "max_cuts", "rtol", "step_rtol", "stol", "max_steps")
 #: What a case may change, by table: values the forms read as data, not structure.
 CASE_KEYS = {
     "beam": ("force_per_length", "section"),

@@ -209,6 +209,7 @@ class Solver:
         self._callbacks.install(self.snes, self._nlp.A)
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
+        self._step = _StepTolerance()
         # A closure, not a bound method: the SNES must not keep the solver alive.
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
@@ -370,7 +371,7 @@ class Solver:
         limit = opts.max_iterations if max_iterations is None else max_iterations
         return _convergence_test(
             opts.rtol * self.force_scale, self._floor, opts.stol, limit,
-            coordinates=self._coordinate_scale(),
+            coordinates=self._coordinate_scale(), step=self._step,
         )  # fmt: skip
 
     def stability(self) -> int:
@@ -574,10 +575,13 @@ class Solver:
         report = SolveReport(converged=False, load_factor=0.0, timings=dict(self.timings))
         self.problem.predictor.anchor()
         initial = self.stability() if self.inertia is not None else None
-        if opts.path == "arclength":
-            ArcLength(self).solve(report, on_step)
-        else:
-            self._load_path(report, on_step)
+        try:
+            if opts.path == "arclength":
+                ArcLength(self).solve(report, on_step)
+            else:
+                self._load_path(report, on_step)
+        finally:
+            self._step.atol = 0.0  # (the tests' own tolerance outside a load path)
         self.problem.set_load_factor(report.load_factor)
         report.converged = report.load_factor == 1.0
         if not report.converged and (free := free_motions(self)):
@@ -671,11 +675,15 @@ class Solver:
                 op=MPI.LAND,
             )
         )  # (every rank takes the same path)
+        # The steps before the last are solved to step_rtol of their load increment's
+        # residual where nothing reads them (SolverOptions.step_rtol); the last to rtol.
+        loose = opts.step_rtol * self.force_scale if on_step is None and not opts.stability else 0.0
         while report.load_factor < 1.0:
             self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)
             if 1.0 - target < 1e-12:
                 target = 1.0
+            self._step.atol = 0.0 if target == 1.0 else loose * (target - report.load_factor)
             ok = False
             if previous is not None:
                 ratio = (target - report.load_factor) / (report.load_factor - previous_factor)
@@ -790,6 +798,7 @@ def _newton_matrix(J: Any, A: PETSc.Mat | None) -> Iterator[None]:
 def _convergence_test(
     atol: float, floor: float, stol: float, max_iterations: int,
     coordinates: Callable[[PETSc.SNES], float] | None = None,
+    step: _StepTolerance | None = None,
 ) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:  # fmt: skip
     """Residual below ``atol``, a Newton step below ``stol`` of x, or stagnation at round-off.
 
@@ -825,26 +834,27 @@ def _convergence_test(
     steps: list[float] = []
 
     def converged(snes: PETSc.SNES, it: int, norms: tuple[float, float, float]) -> int:
-        xnorm, step, fnorm = norms
+        xnorm, dx, fnorm = norms
+        tol = atol if step is None else max(atol, step.atol)
         if it == 0:
             history.clear()
             steps.clear()
         history.append(fnorm)
-        steps.append(step)
+        steps.append(dx)
         if not math.isfinite(fnorm):
             return reason.DIVERGED_FUNCTION_NANORINF
-        if fnorm <= atol:
+        if fnorm <= tol:
             return reason.CONVERGED_FNORM_ABS
         level = floor  # (the floor at the current coordinates: see above)
-        slow = it > 0 and (fnorm > 0.5 * history[-2] or step <= 1e-8 * xnorm)
+        slow = it > 0 and (fnorm > 0.5 * history[-2] or dx <= 1e-8 * xnorm)
         if coordinates is not None and fnorm > 1e3 * floor and slow:
             level = floor * coordinates(snes)
         # (a tiny step alone is not enough: after a singular step |x| may be huge)
-        if it > 0 and step <= stol * xnorm and fnorm <= 1e3 * max(atol, level):
+        if it > 0 and dx <= stol * xnorm and fnorm <= 1e3 * max(tol, level):
             return reason.CONVERGED_SNORM_RELATIVE
-        at_floor = fnorm <= 1e3 * level and step <= 1e-6 * xnorm
+        at_floor = fnorm <= 1e3 * level and dx <= 1e-6 * xnorm
         stagnant = it > 0 and fnorm > 0.5 * history[-2]
-        quadratic = it > 1 and step <= 1e-8 * xnorm and step <= 1e-2 * steps[-2]
+        quadratic = it > 1 and dx <= 1e-8 * xnorm and dx <= 1e-2 * steps[-2]
         if at_floor and (stagnant or quadratic):
             return reason.CONVERGED_SNORM_RELATIVE
         if it >= max_iterations:
@@ -854,6 +864,19 @@ def _convergence_test(
         return reason.CONVERGED_ITERATING
 
     return converged
+
+
+class _StepTolerance:
+    """The residual tolerance of the current load step, read by the convergence tests.
+
+    ``atol`` is 0 (the tests' own tolerance) but on the load steps before the last that
+    nothing reads (:meth:`Solver._load_path`).
+    """
+
+    __slots__ = ("atol",)
+
+    def __init__(self) -> None:
+        self.atol = 0.0
 
 
 class _State:

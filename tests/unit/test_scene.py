@@ -97,7 +97,7 @@ J = r"scene\.toml:\d+: \[\[joint\]\] "
 def test_round_trip_direct_stiffness(tmp_path: Path) -> None:
     text = (
         "[solver]\ndegree = 3\nsteps = 5\nmax_iterations = 40\nmax_cuts = 0\nrtol = 1e-8\n"
-        "stol = 1\n"
+        "stol = 1\nstep_rtol = 0\n"
         + beam(
             drop=("GA", "EI"),
             GA1="4",
@@ -121,7 +121,7 @@ def test_round_trip_direct_stiffness(tmp_path: Path) -> None:
     arm, ring = scene.beams
     assert scene.source == str(tmp_path / "scene.toml")
     assert scene.solver == SolverOptions(
-        degree=3, steps=5, max_iterations=40, max_cuts=0, rtol=1e-8, stol=1.0
+        degree=3, steps=5, max_iterations=40, max_cuts=0, rtol=1e-8, stol=1.0, step_rtol=0.0
     )
     assert arm.name == "arm" and arm.elements == 4
     assert arm.start == (1.0, 2.0, 3.0) and arm.end == (2.0, 2.0, 3.0)
@@ -323,6 +323,16 @@ ERRORS = [
         id="int-type",
     ),
     pytest.param("[solver]\nrtol = 0\n" + beam(), r"\[solver\]: 'rtol' must be > 0", id="rtol"),
+    pytest.param(
+        "[solver]\nstep_rtol = -0.1\n" + beam(),
+        r"\[solver\]: 'step_rtol' must be >= 0, got -0.1",
+        id="step_rtol-negative",
+    ),
+    pytest.param(
+        "[solver]\nstep_rtol = 1\n" + beam(),
+        r"\[solver\]: 'step_rtol' must be below 1, got 1",
+        id="step_rtol-one",
+    ),
     pytest.param(
         "[solver]\nstol = true\n" + beam(),
         r"'stol' must be a number, got boolean",

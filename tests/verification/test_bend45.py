@@ -4,12 +4,14 @@ Against Simo & Vu-Quoc (1986, 8 elements) and against this code's converged solu
 (64 cubic elements: converged to ~1e-9 relative, see test_reference_is_converged).
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 from cases import bend45
 from references import SIMO_VU_QUOC
 
-from fenicsbeam.solver import solve
+from fenicsbeam.solver import set_up, solve
 
 # Tip positions with 64 P3 elements (tests/verification/test_bend45.py reproduces them).
 CONVERGED = {
@@ -56,3 +58,39 @@ def test_path_independence():
     scale = np.linalg.norm(tips[0])
     for t in tips[1:]:
         assert np.linalg.norm(t - tips[0]) / scale < 1e-9
+
+
+@pytest.mark.mpi
+def test_the_steps_before_the_last_are_solved_to_step_rtol():
+    """Unread load steps stop at step_rtol of their increment; the last, and read ones, at rtol.
+
+    The 45-degree bend in 12 steps: the steps before the last end with residuals above
+    rtol's (so they were not solved to it) and at most 1e-2 of their increment's, the last
+    within rtol (or at the round-off floor); the tip is the fully converged path's to 1e-10
+    in fewer Newton iterations. With ``step_rtol = 0`` or a callback reading each step,
+    every step is solved to rtol.
+    """
+    scene = bend45(P=600.0, elements=8, degree=2, steps=12)
+    runs = {}
+    for name, step_rtol, on_step in (
+        ("loose", None, None), ("tight", 0.0, None), ("read", None, lambda step: None)
+    ):  # fmt: skip
+        solver_options = scene.solver
+        if step_rtol is not None:
+            solver_options = dataclasses.replace(solver_options, step_rtol=step_rtol)
+        solver = set_up(dataclasses.replace(scene, solver=solver_options))
+        report = solver.solve(on_step)
+        assert report.converged, report.message
+        converged = max(scene.solver.rtol * solver.force_scale, 1e3 * solver._floor)
+        tip = solver.problem.end_state("bend", "end")[0]
+        runs[name] = (report, tip, converged, solver.force_scale)
+    report, tip, converged, force_scale = runs["loose"]
+    *before, last = report.steps
+    assert last.residual <= converged
+    assert max(s.residual for s in before) > 10 * converged  # (loose: well above rtol's)
+    assert all(s.residual <= 1e-2 * force_scale / 12 for s in before)
+    for name in ("tight", "read"):
+        other, other_tip, other_converged, _ = runs[name]
+        assert all(s.residual <= other_converged for s in other.steps), name
+        assert np.linalg.norm(tip - other_tip) / np.linalg.norm(other_tip) < 1e-10, name
+        assert report.newton_iterations < other.newton_iterations, name
