@@ -230,10 +230,12 @@ def _solve_one(
                 if recorder is not None:
                     recorder.attach(solver.problem)
                 start = "current" if args.continuation else "reference"
-                report = solver.resolve(scene, start=start, on_step=on_step)
+                report = solver.resolve(
+                    scene, start=start, on_step=on_step, step_states=recorder is not None
+                )
             else:
                 solver = set_up(scene, comm, extend=None if recorder is None else recorder.attach)
-                report = solver.solve(on_step)
+                report = solver.solve(on_step, step_states=recorder is not None)
     except SceneError as e:
         return (_error(str(e)) if comm.rank == 0 else 2), None
     except (KeyboardInterrupt, _Stop) as stop:

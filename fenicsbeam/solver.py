@@ -556,16 +556,23 @@ class Solver:
                 changed = True
         return changed
 
-    def solve(self, on_step: Callable[[LoadStep], None] | None = None) -> SolveReport:
+    def solve(
+        self, on_step: Callable[[LoadStep], None] | None = None, *, step_states: bool = True
+    ) -> SolveReport:
         """Apply the load in ``steps`` equal increments, halving an increment that fails.
 
         Each step starts from the secant extrapolation of the last two converged states if
         its residual is the smaller one (from the last state otherwise, or when that
         fails); the converged answer does not depend on the predictor, only the iteration
-        count does.
+        count does. The steps before the last are solved to ``step_rtol`` of their
+        increment's residual (:class:`~fenicsbeam.scene.SolverOptions`) where nothing
+        reads their states, to ``rtol`` otherwise.
 
         Args:
             on_step: called after each converged step (e.g. to write output).
+            step_states: whether ``on_step`` reads the states of the steps (the unknowns,
+                as a recorder of the load path does); ``False`` if it reads only the
+                :class:`LoadStep` (a progress line).
 
         Returns:
             The report; on failure the unknowns hold the last converged step.
@@ -579,7 +586,9 @@ class Solver:
             if opts.path == "arclength":
                 ArcLength(self).solve(report, on_step)
             else:
-                self._load_path(report, on_step)
+                # the steps before the last to step_rtol where nothing reads their states
+                unread = (on_step is None or not step_states) and not opts.stability
+                self._load_path(report, on_step, unread)
         finally:
             self._step.atol = 0.0  # (the tests' own tolerance outside a load path)
         self.problem.set_load_factor(report.load_factor)
@@ -600,6 +609,7 @@ class Solver:
         *,
         start: Literal["reference", "current"] = "reference",
         on_step: Callable[[LoadStep], None] | None = None,
+        step_states: bool = True,
     ) -> SolveReport:
         """Solve another case of the same problem: no new set-up, nothing compiled.
 
@@ -617,6 +627,7 @@ class Solver:
                 stiffnesses (continuation: quasi-static paths, load sweeps; fewer
                 iterations, and the branch of the current state where there are several).
             on_step: called after each converged step.
+            step_states: whether ``on_step`` reads the steps' states (see :meth:`solve`).
 
         Returns:
             The report (``timings["setup"]`` is this update's); on failure the unknowns
@@ -647,12 +658,18 @@ class Solver:
             problem.start_load_path(before)
         problem.set_load_factor(0.0)
         setup = time.perf_counter() - t0
-        report = self.solve(on_step)
+        report = self.solve(on_step, step_states=step_states)
         report.timings.update(compile=0.0, setup=setup)
         return report
 
-    def _load_path(self, report: SolveReport, on_step: Callable[[LoadStep], None] | None) -> None:
-        """Load control: the increments of :meth:`solve`."""
+    def _load_path(
+        self, report: SolveReport, on_step: Callable[[LoadStep], None] | None, unread: bool
+    ) -> None:
+        """Load control: the increments of :meth:`solve`.
+
+        ``unread``: nothing reads the states of the steps before the last, which are then
+        solved to ``step_rtol``.
+        """
         opts = self.problem.scene.solver
         state = _State(self.problem)
         increment = 1.0 / opts.steps
@@ -677,7 +694,7 @@ class Solver:
         )  # (every rank takes the same path)
         # The steps before the last are solved to step_rtol of their load increment's
         # residual where nothing reads them (SolverOptions.step_rtol); the last to rtol.
-        loose = opts.step_rtol * self.force_scale if on_step is None and not opts.stability else 0.0
+        loose = opts.step_rtol * self.force_scale if unread else 0.0
         while report.load_factor < 1.0:
             self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)
@@ -950,6 +967,7 @@ def solve(
     *,
     extend: Callable[[BeamProblem], None] | None = None,
     on_step: Callable[[LoadStep], None] | None = None,
+    step_states: bool = True,
 ) -> tuple[BeamProblem, SolveReport]:
     """Discretise and solve ``scene`` (:func:`set_up`, then :meth:`Solver.solve`).
 
@@ -958,6 +976,7 @@ def solve(
         comm: the communicator to distribute the beams over.
         extend: may add energies to the problem before the forms are compiled.
         on_step: called after each converged load step.
+        step_states: whether ``on_step`` reads the steps' states (see :meth:`Solver.solve`).
     """
     solver = set_up(scene, comm, extend=extend)
-    return solver.problem, solver.solve(on_step)
+    return solver.problem, solver.solve(on_step, step_states=step_states)

@@ -103,6 +103,24 @@ def test_progress_per_load_step_and_quiet(tmp_path):
     assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
 
 
+def test_steps_are_solved_to_rtol_only_when_recorded(tmp_path):
+    """Progress lines alone: the steps before the last stop at step_rtol; recorded: at rtol."""
+
+    def residuals(*extra: str) -> tuple[list[float], int]:
+        result = run("solve", str(MESHES / "bend45.toml"), *extra, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        lines = [line for line in result.stderr.splitlines() if line.startswith("load ")]
+        its = sum(int(line.split(":")[1].split()[0]) for line in lines)
+        return [float(line.rsplit(" ", 1)[1]) for line in lines], its
+
+    unread, unread_its = residuals()
+    recorded, recorded_its = residuals("--json", str(tmp_path / "bend.json"))
+    assert len(unread) == len(recorded) == 12
+    # (rtol's or the round-off floor's, about 2e-7 here, against 1e-2 of a step's, about 0.5)
+    assert max(recorded[:-1]) < 1e-5 and max(unread[:-1]) > 1e-3
+    assert unread[-1] < 1e-5 and unread_its < recorded_its
+
+
 def hard_bend(tmp_path: Path) -> Path:
     """The 45-degree bend in 5 steps without step cutting, on the exact tangent: 0.2 converges
     (10 Newton iterations), 0.4 does not within 15."""

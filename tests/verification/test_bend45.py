@@ -68,22 +68,29 @@ def test_the_steps_before_the_last_are_solved_to_step_rtol():
     rtol's (so they were not solved to it) and at most 1e-2 of their increment's, the last
     within rtol (or at the round-off floor); the tip is the fully converged path's to 1e-10
     in fewer Newton iterations. With ``step_rtol = 0`` or a callback reading each step,
-    every step is solved to rtol.
+    every step is solved to rtol; a callback that reads only the steps' records
+    (``step_states=False``) leaves them loose.
     """
     scene = bend45(P=600.0, elements=8, degree=2, steps=12)
     runs = {}
-    for name, step_rtol, on_step in (
-        ("loose", None, None), ("tight", 0.0, None), ("read", None, lambda step: None)
-    ):  # fmt: skip
+    for name, step_rtol, on_step, step_states in (
+        ("loose", None, None, True),
+        ("progress", None, lambda step: None, False),  # (reads the LoadStep only)
+        ("tight", 0.0, None, True),
+        ("read", None, lambda step: None, True),
+    ):
         solver_options = scene.solver
         if step_rtol is not None:
             solver_options = dataclasses.replace(solver_options, step_rtol=step_rtol)
         solver = set_up(dataclasses.replace(scene, solver=solver_options))
-        report = solver.solve(on_step)
+        report = solver.solve(on_step, step_states=step_states)
         assert report.converged, report.message
         converged = max(scene.solver.rtol * solver.force_scale, 1e3 * solver._floor)
         tip = solver.problem.end_state("bend", "end")[0]
         runs[name] = (report, tip, converged, solver.force_scale)
+    assert [s.iterations for s in runs["progress"][0].steps] == [
+        s.iterations for s in runs["loose"][0].steps
+    ]
     report, tip, converged, force_scale = runs["loose"]
     *before, last = report.steps
     assert last.residual <= converged
