@@ -522,19 +522,27 @@ class Solver:
         Soft hinges and pivots let a link swing far at small loads; Newton's additive update
         of a large rotation then stretches the stiff links and diverges. With every
         rotational spring stiffened by k = max EI/L, then k/10, ..., 1e-8 k and finally 0,
-        each Newton solve starts next to its answer.
+        each Newton solve starts next to its answer. Nothing reads the stages before the
+        last: they stop at ``step_rtol`` of the step's load increment (as a step before the
+        last that nothing reads; see :meth:`_load_path`), the last at the step's tolerance.
         """
         problem = self.problem
         scale = problem.spring_scale()
         total = 0
         ok, its, residual, why = False, 0, float("nan"), ""
-        for extra in [scale * 10.0**-k for k in range(9)] + [0.0]:
-            problem.stiffen_rotations(extra)
-            ok, its, residual, why = self._try(load_factor)
-            total += its
-            if not ok:
-                break
-            problem.predictor.anchor()
+        step = self._step
+        atol = step.atol
+        try:
+            for extra in [scale * 10.0**-k for k in range(9)] + [0.0]:
+                problem.stiffen_rotations(extra)
+                step.atol = atol if extra == 0.0 else max(atol, step.stage)  # (see _load_path)
+                ok, its, residual, why = self._try(load_factor)
+                total += its
+                if not ok:
+                    break
+                problem.predictor.anchor()
+        finally:
+            step.atol = atol
         problem.stiffen_rotations(0.0)
         return ok, total, residual, why
 
@@ -590,7 +598,7 @@ class Solver:
                 unread = (on_step is None or not step_states) and not opts.stability
                 self._load_path(report, on_step, unread)
         finally:
-            self._step.atol = 0.0  # (the tests' own tolerance outside a load path)
+            self._step.atol = self._step.stage = 0.0  # (the tests' own outside a load path)
         self.problem.set_load_factor(report.load_factor)
         report.converged = report.load_factor == 1.0
         if not report.converged and (free := free_motions(self)):
@@ -700,6 +708,8 @@ class Solver:
             target = min(1.0, report.load_factor + increment)
             if 1.0 - target < 1e-12:
                 target = 1.0
+            # a continuation's stages before the last are never read: step_rtol's too
+            self._step.stage = opts.step_rtol * self.force_scale * (target - report.load_factor)
             self._step.atol = 0.0 if target == 1.0 else loose * (target - report.load_factor)
             ok = False
             if previous is not None:
@@ -887,13 +897,16 @@ class _StepTolerance:
     """The residual tolerance of the current load step, read by the convergence tests.
 
     ``atol`` is 0 (the tests' own tolerance) but on the load steps before the last that
-    nothing reads (:meth:`Solver._load_path`).
+    nothing reads (:meth:`Solver._load_path`). ``stage`` is the tolerance of the
+    continuation's stages before the last (:meth:`Solver._stiffened`), whose states
+    nothing reads: ``step_rtol`` of the step's increment.
     """
 
-    __slots__ = ("atol",)
+    __slots__ = ("atol", "stage")
 
     def __init__(self) -> None:
         self.atol = 0.0
+        self.stage = 0.0
 
 
 class _State:

@@ -190,6 +190,24 @@ def test_soft_hinge_finds_the_stable_branch_in_every_formulation(kappa):
 
 
 @pytest.mark.mpi
+def test_the_homotopy_stages_before_the_last_stop_at_step_rtol():
+    """One load step through the stiffened springs' homotopy (a hinge of 1e-3 EI/L, a swing
+    of 1000 rad): its stages before the last stop at step_rtol, the last at rtol. The same
+    equilibrium as with every stage solved to rtol (1e-10), in fewer Newton iterations."""
+    runs = []
+    for step_rtol in (1e-2, 0.0):
+        scene = hinged_link(1e-3)
+        options = SolverOptions(degree=2, steps=1, step_rtol=step_rtol)
+        problem, report = solve(dataclasses.replace(scene, solver=options))
+        assert report.converged, report.message
+        runs.append((problem.end_state("b1", "end")[0], report))
+    (loose, loose_report), (tight, tight_report) = runs
+    assert np.allclose(loose, tight, rtol=0, atol=1e-10)
+    assert loose_report.steps[0].residual <= 1e-9  # (the last stage: rtol's, or round-off)
+    assert loose_report.newton_iterations < tight_report.newton_iterations
+
+
+@pytest.mark.mpi
 @pytest.mark.parametrize(
     ("law", "force", "kappa"),
     [("sine", 0.5, 3e-2), ("sine", 2.0, 1e-2), ("linear", 0.5, 1e-2), ("linear", 10.0, 5e-2)],
