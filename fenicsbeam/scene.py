@@ -218,10 +218,12 @@ class SolverOptions:
             the full load's residual in the reference configuration.
         step_rtol: under load control, the load steps before the last are solved to a
             residual of ``step_rtol`` times their load increment's (relative like ``rtol``)
-            when nothing reads them: no ``on_step`` callback and no ``stability``. Their
+            when nothing reads their states: no ``on_step`` callback (or one that reads
+            only the step records, ``step_states=False``) and no ``stability``. Their
             state starts the next step, whose Newton solve removes the rest with its own
-            iterations: the same answer in fewer iterations. 0 solves every step to
-            ``rtol``, as are the steps that are read (the load path a callback records).
+            iterations: the same answer in fewer iterations. So are the stages of a step's
+            continuation from stiffened springs but its last. 0 solves every step and
+            stage to ``rtol``, as are the steps that are read (a recorded load path).
         stol: relative Newton step tolerance (below the residual's round-off floor).
         linear_solver: LU of the Newton systems: ``"petsc"`` (PETSc's own, serial, banded
             ordering; the fastest on single beams), ``"mumps"`` (any problem, parallel), or

@@ -700,17 +700,16 @@ class Solver:
                 op=MPI.LAND,
             )
         )  # (every rank takes the same path)
-        # The steps before the last are solved to step_rtol of their load increment's
-        # residual where nothing reads them (SolverOptions.step_rtol); the last to rtol.
-        loose = opts.step_rtol * self.force_scale if unread else 0.0
         while report.load_factor < 1.0:
             self.problem.predictor.anchor()  # the last converged state (or the start)
             target = min(1.0, report.load_factor + increment)
             if 1.0 - target < 1e-12:
                 target = 1.0
-            # a continuation's stages before the last are never read: step_rtol's too
+            # step_rtol of the increment's residual (SolverOptions.step_rtol) for a step
+            # before the last that nothing reads and for its continuation's stages but the
+            # last (never read); rtol for the rest
             self._step.stage = opts.step_rtol * self.force_scale * (target - report.load_factor)
-            self._step.atol = 0.0 if target == 1.0 else loose * (target - report.load_factor)
+            self._step.atol = self._step.stage if unread and target < 1.0 else 0.0
             ok = False
             if previous is not None:
                 ratio = (target - report.load_factor) / (report.load_factor - previous_factor)
