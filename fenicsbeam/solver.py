@@ -210,6 +210,10 @@ class Solver:
         self.force_scale = self._force_scale()
         self._floor = self._round_off_floor()
         self._step = _StepTolerance()
+        #: the residual of the whole load path's load at its start (the full load's in the
+        #: reference configuration; the change of loads, for a continuation): a load step's
+        #: increment is its fraction of it (step_rtol, :meth:`_load_path`)
+        self._path_scale = self.force_scale
         # A closure, not a bound method: the SNES must not keep the solver alive.
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
@@ -658,12 +662,14 @@ class Solver:
         self._floor = self._round_off_floor()
         test: Any = self.convergence_test()
         self.snes.setConvergenceTest(test)
+        self._path_scale = self.force_scale
         if before is None:
             for joint in list(problem.stops):  # the reference touches no end stop
                 problem.set_stop(joint, None)
         else:
             state.set(current)
             problem.start_load_path(before)
+            self._path_scale = self._residual_norm(1.0)  # (the change of loads; collective)
         problem.set_load_factor(0.0)
         setup = time.perf_counter() - t0
         report = self.solve(on_step, step_states=step_states)
@@ -708,7 +714,7 @@ class Solver:
             # step_rtol of the increment's residual (SolverOptions.step_rtol) for a step
             # before the last that nothing reads and for its continuation's stages but the
             # last (never read); rtol for the rest
-            self._step.stage = opts.step_rtol * self.force_scale * (target - report.load_factor)
+            self._step.stage = opts.step_rtol * self._path_scale * (target - report.load_factor)
             self._step.atol = self._step.stage if unread and target < 1.0 else 0.0
             ok = False
             if previous is not None:

@@ -18,7 +18,7 @@ from cases import bend45, cantilever, isotropic, straight_chain
 from test_bend45 import CONVERGED
 
 import fenicsbeam
-from fenicsbeam.scene import SceneError, scaled
+from fenicsbeam.scene import SceneError, SolverOptions, scaled
 from fenicsbeam.solver import Solver, discretise, solve
 
 MESHES = Path(__file__).resolve().parents[2] / "meshes"
@@ -73,6 +73,30 @@ def test_load_case_is_a_fresh_solve(name):
             assert np.abs(gaps).max() < 1e-9 * max(size, 1.0)
             assert np.allclose(ours.angle, theirs.angle, atol=1e-8)
             assert np.allclose(ours.slide, theirs.slide, atol=1e-8 * size)
+
+
+@pytest.mark.mpi
+def test_continued_steps_are_loose_relative_to_the_change_of_loads():
+    """A continuation's unread steps stop at step_rtol of their share of the loads' change.
+
+    The bend at 600, then at 603 in 5 steps from there: each step is one fifth of the
+    change (0.5 %), not of the full load, so every step before the last takes Newton
+    iterations and ends below step_rtol of it; the last is at rtol, the tip a fresh
+    solve's to 1e-10.
+    """
+    solver = Solver(discretise(bend45(P=600.0, elements=16)))
+    assert solver.solve().converged
+    case = dataclasses.replace(bend45(P=603.0, elements=16), solver=SolverOptions(steps=5))
+    report = solver.resolve(case, start="current")
+    assert report.converged, report.message
+    change = solver._path_scale
+    assert change < 0.01 * solver.force_scale  # (the change of loads, not the whole load)
+    *before, last = report.steps
+    assert all(s.iterations > 0 and s.residual <= 1e-2 * change / 5 for s in before)
+    problem, fresh = solve(case)
+    assert fresh.converged, fresh.message
+    tip, expected = (p.end_state("bend", "end")[0] for p in (solver.problem, problem))
+    assert np.linalg.norm(tip - expected) / np.linalg.norm(expected) < 1e-10
 
 
 @pytest.mark.mpi
