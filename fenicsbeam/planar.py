@@ -92,6 +92,7 @@ from fenicsbeam.problem import (
     Derived,
     JointState,
     StressPredictor,
+    _node_condition,
     _pivot_axes,
     sum_forms,
 )
@@ -979,22 +980,26 @@ class PlanarProblem(ChainProblem):
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0 and the identity rotation. Pivot (eq. 9, axis n): u = 0."""
         bm, rot = self.beam_mesh, self._rot
+        clamp = np.array([rot.nodal_identity[c] for c in range(rot.nodes)])  # (every unknown)
         bcs = []
         for g in self.groups:
-            fixed: dict[int, list[int]] = {}
+            # as the 3D problem's (ChainProblem._define_supports)
+            held: dict[str, list[int] | None] = {"clamp": None, "pivot": None}
             for s in self.scene.supports:
                 b = self._index[s.beam]
                 if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
                     continue
                 v = bm.end_vertices.get((b, s.at))
                 vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
-                comps = list(rot.nodal_identity) if s.kind == "clamp" else [0, 1]
-                for c in comps:
-                    fixed.setdefault(c, []).extend(vertices)
-            for c, vertices in sorted(fixed.items()):
-                V = g.unknown.function_space.sub(c)
-                dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
-                bcs.append(dolfinx.fem.dirichletbc(np.float64(rot.nodal_identity[c]), dofs, V))
+                held[s.kind] = (held[s.kind] or []) + vertices
+            W = g.unknown.function_space
+            if (clamped := held["clamp"]) is not None:  # every unknown: one condition
+                bcs.append(_node_condition(W, clamped, clamp))
+            if (pivoted := held["pivot"]) is not None:  # u = 0
+                for c in [0, 1]:
+                    V = W.sub(c)
+                    dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(pivoted, np.int32))
+                    bcs.append(dolfinx.fem.dirichletbc(np.float64(0.0), dofs, V))
         return bcs
 
     def _inactive_multiplier_bc(self, slot: int, c: int) -> dolfinx.fem.DirichletBC:
@@ -1007,7 +1012,7 @@ class PlanarProblem(ChainProblem):
         cells = self._slot_cells(slot)
         sites = self.beam_mesh.joints
         local = [cells[sites[j].vertex] for j in inactive if sites[j].vertex >= 0]
-        V = self.multipliers[slot].function_space.sub(c)
+        V = self._multiplier_space(slot, c)
         dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(local, dtype=np.int32))
         return dolfinx.fem.dirichletbc(np.float64(0.0), dofs, V)
 

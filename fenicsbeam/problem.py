@@ -62,6 +62,20 @@ __all__ = ["BeamGroup", "BeamProblem", "Derived", "JointState", "StressPredictor
 
 #: Component of the blocked unknown of (field, index): u (0, i), q (1, i), mu (2,).
 _COMPONENT = {(0, 0): 0, (0, 1): 1, (0, 2): 2, (1, 0): 3, (1, 1): 4, (1, 2): 5, (1, 3): 6, (2,): 7}
+#: a clamped node's unknowns: u = 0, q = 1, mu = 0 (in ``_COMPONENT``'s order)
+_CLAMPED = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def _node_condition(
+    V: dolfinx.fem.FunctionSpace, vertices: list[int], values: npt.NDArray[np.float64]
+) -> dolfinx.fem.DirichletBC:
+    """Every component of ``V`` at the nodes of ``vertices`` held at ``values`` (collective).
+
+    One condition for a clamp instead of one per component: each of those made its own
+    subspace (a dofmap view and UFL's checks of it).
+    """
+    dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
+    return dolfinx.fem.dirichletbc(values, dofs, V)
 
 
 def sum_forms(forms: Sequence[ufl.Form | None]) -> ufl.Form | None:
@@ -1080,6 +1094,17 @@ class ChainProblem:
         data = self.beam_mesh.comm.allreduce(data, op=MPI.SUM)
         return data[:3], data[3:12].reshape(3, 3)
 
+    def _multiplier_space(self, slot: int, c: int) -> dolfinx.fem.FunctionSpace:
+        """Component ``c`` of the slot's multiplier space, made once.
+
+        Each end stop touched or released makes its conditions again, and each subspace
+        makes a dofmap view and UFL's checks.
+        """
+        cache = self.__dict__.setdefault("_multiplier_spaces", {})
+        if (slot, c) not in cache:
+            cache[(slot, c)] = self.multipliers[slot].function_space.sub(c)
+        return cache[(slot, c)]
+
     def _slot_cells(self, slot: int) -> dict[int, int]:
         """Local parent vertex -> cell of the point submesh of ``slot`` (computed once)."""
         cache = self.__dict__.setdefault("_slot_cell_maps", {})
@@ -1428,23 +1453,23 @@ class BeamProblem(ChainProblem):
         bm = self.beam_mesh
         bcs = []
         for g in self.groups:
-            fixed: dict[tuple[int, ...], list[int]] = {}
+            # the group's clamped and pivoted vertices (None: no such support in the group,
+            # known on every rank; a rank may hold none of its vertices)
+            held: dict[str, list[int] | None] = {"clamp": None, "pivot": None}
             for s in self.scene.supports:
                 b = self._index[s.beam]
                 if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
                     continue
                 v = bm.end_vertices.get((b, s.at))
                 vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
-                comps: list[tuple[int, ...]] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2)]
-                if s.kind == "clamp":
-                    comps += [(1, 0), (1, 3), (2,)]
-                for c in comps:
-                    fixed.setdefault(c, []).extend(vertices)
-            for c, vertices in sorted(fixed.items()):
-                V = g.W.sub(_COMPONENT[c])
-                dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(vertices, dtype=np.int32))
-                value = 1.0 if c == (1, 0) else 0.0
-                bcs.append(dolfinx.fem.dirichletbc(np.float64(value), dofs, V))
+                held[s.kind] = (held[s.kind] or []) + vertices
+            if (clamped := held["clamp"]) is not None:  # every unknown: one condition
+                bcs.append(_node_condition(g.W, clamped, _CLAMPED))
+            if (pivoted := held["pivot"]) is not None:  # u and q1, q2 (in B): 0
+                for c in [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2)]:
+                    V = g.W.sub(_COMPONENT[c])
+                    dofs = dolfinx.fem.locate_dofs_topological(V, 0, np.array(pivoted, np.int32))
+                    bcs.append(dolfinx.fem.dirichletbc(np.float64(0.0), dofs, V))
         return bcs
 
     def _multiplier_dofs(
@@ -1454,7 +1479,7 @@ class BeamProblem(ChainProblem):
         cell_of_vertex = self._slot_cells(slot)
         sites = self.beam_mesh.joints
         cells = [cell_of_vertex[sites[j].vertex] for j in joints if sites[j].vertex >= 0]
-        V = self.multipliers[slot].function_space.sub(component)
+        V = self._multiplier_space(slot, component)
         return dolfinx.fem.locate_dofs_topological(V, 0, np.array(cells, dtype=np.int32))
 
     def _inactive_multiplier_bc(self, slot: int, c: int) -> dolfinx.fem.DirichletBC:
@@ -1470,7 +1495,7 @@ class BeamProblem(ChainProblem):
             if site.slot == slot and not active:
                 inactive.append(site.joint)
         dofs = self._multiplier_dofs(slot, c, inactive)
-        space = self.multipliers[slot].function_space.sub(c)
+        space = self._multiplier_space(slot, c)
         return dolfinx.fem.dirichletbc(np.float64(0.0), dofs, space)
 
     def set_stop(self, joint: int, offset: float | None) -> None:
