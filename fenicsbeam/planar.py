@@ -979,19 +979,11 @@ class PlanarProblem(ChainProblem):
 
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0 and the identity rotation. Pivot (eq. 9, axis n): u = 0."""
-        bm, rot = self.beam_mesh, self._rot
+        rot = self._rot
         clamp = np.array([rot.nodal_identity[c] for c in range(rot.nodes)])  # (every unknown)
         bcs = []
         for g in self.groups:
-            # as the 3D problem's (ChainProblem._define_supports)
-            held: dict[str, list[int] | None] = {"clamp": None, "pivot": None}
-            for s in self.scene.supports:
-                b = self._index[s.beam]
-                if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
-                    continue
-                v = bm.end_vertices.get((b, s.at))
-                vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
-                held[s.kind] = (held[s.kind] or []) + vertices
+            held = self._supported_vertices(g.group)
             W = g.unknown.function_space
             if (clamped := held["clamp"]) is not None:  # every unknown: one condition
                 bcs.append(_node_condition(W, clamped, clamp))

@@ -1094,6 +1094,23 @@ class ChainProblem:
         data = self.beam_mesh.comm.allreduce(data, op=MPI.SUM)
         return data[:3], data[3:12].reshape(3, 3)
 
+    def _supported_vertices(self, group: Group) -> dict[str, list[int] | None]:
+        """The vertices of ``group``'s submesh on this rank held by each kind of support.
+
+        ``None``: the group has no support of that kind (known on every rank, which then
+        makes the same conditions); a rank may hold none of the vertices of one.
+        """
+        bm = self.beam_mesh
+        held: dict[str, list[int] | None] = {"clamp": None, "pivot": None}
+        for s in self.scene.supports:
+            b = self._index[s.beam]
+            if bm.beam_group[b] != group.index:
+                continue
+            v = bm.end_vertices.get((b, s.at))
+            vertices = [int(group.vertex_to_sub[v])] if v is not None else []
+            held[s.kind] = (held[s.kind] or []) + vertices
+        return held
+
     def _multiplier_space(self, slot: int, c: int) -> dolfinx.fem.FunctionSpace:
         """Component ``c`` of the slot's multiplier space, made once.
 
@@ -1450,19 +1467,9 @@ class BeamProblem(ChainProblem):
 
     def _define_supports(self) -> list[dolfinx.fem.DirichletBC]:
         """Clamp (eq. 8): u = 0, q = 1, mu = 0. Pivot (eq. 9): u = 0, q1 = q2 = 0 in ``B``."""
-        bm = self.beam_mesh
         bcs = []
         for g in self.groups:
-            # the group's clamped and pivoted vertices (None: no such support in the group,
-            # known on every rank; a rank may hold none of its vertices)
-            held: dict[str, list[int] | None] = {"clamp": None, "pivot": None}
-            for s in self.scene.supports:
-                b = self._index[s.beam]
-                if bm.beam_group[b] != g.group.index:  # (known on every rank: no condition)
-                    continue
-                v = bm.end_vertices.get((b, s.at))
-                vertices = [int(g.group.vertex_to_sub[v])] if v is not None else []
-                held[s.kind] = (held[s.kind] or []) + vertices
+            held = self._supported_vertices(g.group)
             if (clamped := held["clamp"]) is not None:  # every unknown: one condition
                 bcs.append(_node_condition(g.W, clamped, _CLAMPED))
             if (pivoted := held["pivot"]) is not None:  # u and q1, q2 (in B): 0
