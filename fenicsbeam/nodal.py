@@ -24,6 +24,7 @@ that read their data at offsets, for a 3D form joined from pieces compiled apart
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shlex
@@ -434,6 +435,7 @@ class _Plan:
     constants: list[Any]
     diagonal: _Diagonal | None
 
+    @functools.cached_property
     def integrals(self) -> list[_Integral]:
         """The integrals of the form on x, by type then id: the y form's and the D residual's.
 
@@ -568,7 +570,7 @@ def _ufcx_form(plan: _Plan, pointers: list[int], keep: list[Any]) -> Any:
     for field in ("signature", "rank"):
         setattr(new, field, getattr(old, field))
     D = plan.diagonal
-    integrals_x = plan.integrals()
+    integrals_x = plan.integrals
     if D is None:
         for field in ("num_constants", "constant_ranks", "constant_shapes", "constant_name_map",
                       "form_integral_ids", "form_integral_offsets"):  # fmt: skip
@@ -642,7 +644,7 @@ def _domains(plan: _Plan) -> dict[Any, list[tuple[int, Any]]]:
     # the D residual's integrals the form lacks: their entities, under their ids on x
     theirs = integration_domains(form_data(D.form), D.ufcx_form, D.binding)
     module_id = {j: m for _, m, j, _ in _ids(D.ufcx_form, D.binding)}
-    for integral in plan.integrals():
+    for integral in plan.integrals:
         if integral.j is not None or integral.d is None or integral.id == -1:
             continue  # (-1: DOLFINx finds all entities)
         kind = IntegralType(integral.type)
@@ -704,7 +706,7 @@ def chain_rule_forms(
     wrapped = _Wrapped()
     diagonals = diagonals or {}
     plans = [_plan(f, compiled, x, y, diagonals.get(id(f))) for f in forms]
-    jobs = [(plan, integral) for plan in plans for integral in plan.integrals()]
+    jobs = [(plan, integral) for plan in plans for integral in plan.integrals]
     if not jobs:
         return wrapped
     slots = _LIBRARIES.acquire(len(jobs), comm, cache)
@@ -734,7 +736,7 @@ def chain_rule_forms(
         wrapped.keep.append(library)
     k = 0
     for plan in plans:
-        count = len(plan.integrals())
+        count = len(plan.integrals)
         ufcx_form = _ufcx_form(plan, pointers[k : k + count], wrapped.keep)
         k += count
         wrapped.forms[id(plan.form)] = _dolfinx_form(plan, ufcx_form, entity_maps)
