@@ -43,6 +43,8 @@ import numpy as np
 import numpy.typing as npt
 from dolfinx import cpp as _cpp
 
+from fenicsbeam.geometry import distinct
+
 __all__ = ["Callbacks", "VectorAssembly", "block_lgmaps", "create_matrix"]
 
 _INSERT: Any = PETSc.InsertMode.INSERT
@@ -205,7 +207,7 @@ class Callbacks:
                     indices, first_ghost = bc.dof_indices()
                     found.append(indices[:first_ghost])
                     bc.set(g, None, 1.0)  # (owned entries only: the array is the owned part)
-                owned = np.unique(np.concatenate(found))
+                owned = distinct(np.concatenate(found))
                 dofs.append((offset + owned).astype(np.int32))
                 values.append(g[owned])
                 offset += size
@@ -388,7 +390,7 @@ def _touched(
     present0, present1 = at0 >= 0, at1 >= 0
     code = (present0 @ weights) * (1 << at0.shape[1]) + present1 @ weights
     out = []
-    for value in np.unique(code):
+    for value in distinct(code):
         which = np.flatnonzero(code == value)
         m0, m1 = present0[which[0]], present1[which[0]]
         if m0.any() and m1.any():

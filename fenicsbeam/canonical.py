@@ -34,8 +34,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import ufl
+from dolfinx import cpp as _cpp
 from dolfinx.fem import IntegralType
 from dolfinx.fem.forms import _ufl_to_dolfinx_domain, get_integration_domains
+from dolfinx.mesh import MeshTags
 from ufl.algorithms.domain_analysis import canonicalize_metadata
 from ufl.algorithms.signature import compute_multiindex_hashdata
 from ufl.classes import Coefficient, Constant, MultiIndex
@@ -424,6 +426,29 @@ def bind(form: ufl.Form, numbering: Numbering | None) -> Binding:
     return Binding(coefficients, constants, ids)
 
 
+def _domains(kind: IntegralType, subdomain: Any, ids: list[int]) -> list[tuple[int, np.ndarray]]:
+    """``dolfinx.fem.forms.get_integration_domains``, the same entities.
+
+    Exterior facets are intersected with the mesh's by a mask instead of
+    ``np.intersect1d``: numpy's ``np.unique`` in it imports ``numpy.ma`` at a process's
+    first call (to ask whether the array is masked), a sixth of a small problem's first
+    set-up (``bench_work_precision.py``'s first-run table).
+    """
+    if kind is not IntegralType.exterior_facet or not isinstance(subdomain, MeshTags):
+        return get_integration_domains(kind, subdomain, ids)
+    topology = subdomain._cpp_object.topology
+    tdim = subdomain.topology.dim
+    topology.create_connectivity(tdim - 1, tdim)
+    topology.create_connectivity(tdim, tdim - 1)
+    exterior = _cpp.mesh.exterior_facet_indices(subdomain.topology)
+    out = []
+    for i in ids:
+        entities = subdomain.find(i)  # (sorted, as the exterior facets)
+        entities = entities[np.isin(entities, exterior, assume_unique=True)]
+        out.append((i, np.array(_cpp.fem.compute_integration_domains(kind, topology, entities))))
+    return out
+
+
 def integration_domains(
     form: ufl.Form | FormData, ufcx_form: Any, binding: Binding
 ) -> dict[IntegralType, list[tuple[int, np.ndarray]]]:
@@ -442,9 +467,9 @@ def integration_domains(
     for key, value in data.items():
         kind = _ufl_to_dolfinx_domain[key]
         if binding.subdomains is None:
-            domains[kind] = get_integration_domains(kind, value[0], ids[key])
+            domains[kind] = _domains(kind, value[0], ids[key])
             continue
         own = {binding.subdomains[(key, m)]: m for m in ids[key]}
-        found = get_integration_domains(kind, value[0], list(own))
+        found = _domains(kind, value[0], list(own))
         domains[kind] = sorted((own[i], e) for i, e in found if i in own)
     return domains

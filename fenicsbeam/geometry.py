@@ -45,6 +45,7 @@ __all__ = [
     "cellwise",
     "colour_beams",
     "create_beam_mesh",
+    "distinct",
     "lagrange_element",
 ]
 
@@ -74,6 +75,16 @@ def _element(
     """``dolfinx.fem.functionspace``'s element of ``(family, degree, shape)``, made once."""
     name = dolfinx.mesh.to_string(cell)
     return basix.ufl.element(family, name, degree, shape=shape, dtype=np.float64)
+
+
+def distinct(values: npt.ArrayLike) -> npt.NDArray[Any]:
+    """The sorted distinct values of ``values`` (flattened): ``np.unique(values)``.
+
+    Without ``np.unique``, which imports ``numpy.ma`` at a process's first call (to ask
+    whether its argument is masked): see :func:`fenicsbeam.canonical._domains`.
+    """
+    a = np.sort(np.asarray(values).ravel())
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if a.size else a
 
 
 def _functionspace(
@@ -354,7 +365,7 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
         sites.append(JointSite(i, slots[i], v, 0 <= v < vmap.size_local, pc, cc))
     slot_meshes = []
     for k in range(max(slots, default=-1) + 1):
-        verts = np.unique([s.vertex for s in sites if s.slot == k and s.vertex >= 0])
+        verts = distinct([s.vertex for s in sites if s.slot == k and s.vertex >= 0])
         point_mesh, pmap, _, _ = dolfinx.mesh.create_submesh(msh, 0, verts.astype(np.int32))
         slot_meshes.append((point_mesh, pmap))
 
@@ -410,7 +421,7 @@ class ReferenceFields:
         q0_values = q0.x.array.reshape(-1, 4)
         order = np.argsort(beam, kind="stable")  # (each beam's nodes in increasing order)
         bounds = np.searchsorted(beam[order], np.arange(len(beam_mesh.curves) + 1))
-        here = np.unique(beam)
+        here = distinct(beam)
         node_lists, node_frames, vertex_frames, vertex_of_node, vertex_starts = [], [], [], [], [0]
         for b in here:
             curve = beam_mesh.curves[b]

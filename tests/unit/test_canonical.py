@@ -247,3 +247,53 @@ def test_an_entry_whose_module_is_gone_is_not_trusted(monkeypatch, tmp_path) -> 
     A_ref.scatter_reverse()
     assert np.abs(A_ref.data).max() > 0
     assert np.array_equal(A.data, A_ref.data)
+
+
+@pytest.mark.mpi
+def test_exterior_facet_domains_are_dolfinx_s() -> None:
+    """``canonical._domains`` gives DOLFINx's entities for every integral type and tag.
+
+    Exterior facets: the tagged facets that are on the boundary (here also interior ones
+    are tagged, which must be left out), as ``dolfinx.fem.forms.get_integration_domains``.
+    """
+    from dolfinx.fem.forms import get_integration_domains
+
+    from fenicsbeam.canonical import _domains
+
+    msh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, 4, 3)
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    facets = np.arange(msh.topology.index_map(tdim - 1).size_local, dtype=np.int32)
+    tags = dolfinx.mesh.meshtags(msh, tdim - 1, facets, (facets % 3).astype(np.int32))
+    for kind in (dolfinx.fem.IntegralType.exterior_facet, dolfinx.fem.IntegralType.interior_facet):
+        ids = [0, 1, 2]
+        ours, theirs = _domains(kind, tags, ids), get_integration_domains(kind, tags, ids)
+        assert [i for i, _ in ours] == [i for i, _ in theirs] == [0, 1, 2]
+        for (_, a), (_, b) in zip(ours, theirs, strict=True):
+            assert np.array_equal(a, b), kind
+    assert sum(len(e) for _, e in ours) > 0
+
+
+def test_a_process_s_first_solve_imports_no_numpy_ma(tmp_path) -> None:
+    """Nothing on a solve's path calls ``np.unique``, whose first call imports ``numpy.ma``
+    (about a sixth of a small problem's first set-up): ``geometry.distinct`` and
+    ``canonical._domains`` stand in for it."""
+    import subprocess
+
+    code = (
+        "import sys; import fenicsbeam; from fenicsbeam.solver import solve; "
+        f"scene = fenicsbeam.load_scene({str(MESHES / 'report_chain.toml')!r}); "
+        "problem, report = solve(scene); assert report.converged; "
+        "print('numpy.ma' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False", out.stdout + out.stderr
+
+
+def test_distinct_is_np_unique() -> None:
+    """``geometry.distinct``: the sorted distinct values, as ``np.unique`` (empty too)."""
+    from fenicsbeam.geometry import distinct
+
+    rng = np.random.default_rng(1)
+    for values in (rng.integers(0, 20, 50), np.array([], dtype=np.int32), [3, 3, 1], rng.random(7)):
+        assert np.array_equal(distinct(values), np.unique(values))
