@@ -289,7 +289,7 @@ def create_beam_mesh(scene: Scene, comm: MPI.Comm = MPI.COMM_WORLD) -> BeamMesh:
     children = collections.Counter(j.parent for j in scene.joints)
     links = max(1 + max(children[b.name] for b in scene.beams), 2)
     element = ufl.Mesh(basix.ufl.element("Lagrange", "interval", 1, shape=(3,)))
-    partitioner = None  # (one rank: the same mesh without a partitioner's graph, 0.3 ms less)
+    partitioner = None  # (one rank: the same mesh, without the partitioner's dual graph)
     if comm.size > 1:
         partitioner = dolfinx.mesh.create_cell_partitioner(  # type: ignore[call-arg]
             dolfinx.mesh.GhostMode.shared_facet, links
