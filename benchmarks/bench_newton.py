@@ -48,7 +48,7 @@ def main(sizes: list[int]) -> None:
         f"{'factor ms':>9} {'solve ms':>8} {'total ms':>8}"
     )
     for n in sizes:
-        for lu, tangent in (("petsc", "mip"), ("petsc", "exact"), ("mumps", "mip")):
+        for lu, tangent in (("band", "mip"), ("band", "exact"), ("petsc", "mip"), ("mumps", "mip")):
             problem = BeamProblem(beam(n, lu, tangent), MPI.COMM_SELF)
             solver = Solver(problem)
             problem.set_load_factor(1.0)

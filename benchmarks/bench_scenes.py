@@ -10,7 +10,7 @@ For each scene of ``meshes/`` (or those given), in its own process (under
 ``fenicsbeam.recipe``) and solves: the Newton iterations (+ those of failed
 attempts), the time per iteration,
 the factorisation the solver chose (``Solver.symmetric``: MUMPS' LDL^T for a symmetric
-Newton matrix in blocks; LU otherwise; PETSc's block LU for one group) and the same solve
+Newton matrix in blocks; LU otherwise; the band's block LU for one group) and the same solve
 with ``pc_type = lu`` forced, which shows what LDL^T gains where it is taken. A markdown
 table goes to stdout.
 """
@@ -55,12 +55,13 @@ def run(path: str, lu: bool, repeat: int) -> dict[str, Any]:
         setup, solve = min(setup, t1 - t0), min(solve, t2 - t1)
     pc = solver.snes.getKSP().getPC()
     kind = "LDL^T" if pc.getType() == "cholesky" else "LU"
+    package = "band" if pc.getType() == "python" else pc.getFactorSolverType()
     return {
         "setup": comm.allreduce(setup, op=MPI.MAX),
         "solve": comm.allreduce(solve, op=MPI.MAX),
         "iterations": report.newton_iterations,
         "failed": report.failed_iterations,
-        "factorisation": f"{pc.getFactorSolverType()} {kind}",
+        "factorisation": f"{package} {kind}",
         "symmetric": solver.symmetric,
     }
 

@@ -225,10 +225,12 @@ class SolverOptions:
             continuation from stiffened springs but its last. 0 solves every step and
             stage to ``rtol``, as are the steps that are read (a recorded load path).
         stol: relative Newton step tolerance (below the residual's round-off floor).
-        linear_solver: LU of the Newton systems: ``"petsc"`` (PETSc's own, serial, banded
-            ordering; the fastest on single beams), ``"mumps"`` (any problem, parallel), or
-            ``"auto"`` (PETSc's for a single group of beams in serial, MUMPS otherwise, and
-            MUMPS whenever PETSc's meets a zero pivot).
+        linear_solver: LU of the Newton systems: ``"band"`` (block LU in the band of a
+            single group's matrix, serial: :mod:`fenicsbeam.band`; the fastest on single
+            beams), ``"petsc"`` (PETSc's own block LU of the same kind, RCM ordering),
+            ``"mumps"`` (any problem, parallel), or ``"auto"`` (the band's for a single
+            group of beams in serial, MUMPS otherwise, and MUMPS whenever a block LU meets
+            a zero pivot).
         path: ``"load"`` (load control: the load factor rises in ``steps`` increments) or
             ``"arclength"`` (Crisfield's cylindrical arc length: the load factor is an
             unknown, so limit points, snap-through and snap-back are passed; the first arc
@@ -262,7 +264,7 @@ class SolverOptions:
     rtol: float = 1e-10
     step_rtol: float = 1e-2
     stol: float = 1e-12
-    linear_solver: Literal["auto", "petsc", "mumps"] = "auto"
+    linear_solver: Literal["auto", "band", "petsc", "mumps"] = "auto"
     path: Literal["load", "arclength"] = "load"
     max_steps: int = 500
     stability: bool = False
@@ -607,7 +609,7 @@ def _parse_solver(data: Mapping[str, Any], top: _Where) -> SolverOptions:
             where.fail(f"'step_rtol' must be below 1, got {options['step_rtol']:g}", "step_rtol")
     if "linear_solver" in table:
         options["linear_solver"] = _choice(
-            table["linear_solver"], where, "linear_solver", ("auto", "petsc", "mumps")
+            table["linear_solver"], where, "linear_solver", ("auto", "band", "petsc", "mumps")
         )
     if "path" in table:
         options["path"] = _choice(table["path"], where, "path", ("load", "arclength"))

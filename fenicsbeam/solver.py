@@ -147,6 +147,7 @@ class Solver:
         maps = problem.entity_maps
         comm = problem.beam_mesh.comm
         unknowns: Any = problem.unknowns
+        self.linear_solver = self._linear_solver(problem)  # (its ValueError: before compiling)
         # a single block: plain forms, block-sparse (node blocks)
         kind: str | None = "baij" if len(unknowns) == 1 else "mpi"
         if kind == "baij":
@@ -161,7 +162,6 @@ class Solver:
             self.F, self.J = self._forms(jit, found, key)
             symmetric_tangent = problem.symmetric_tangent
         t1 = time.perf_counter()
-        self.linear_solver = self._linear_solver(problem)
         #: MUMPS factorises the Newton matrix as LDL^T (unless ``petsc_options`` say otherwise):
         #: a symmetric tangent (no 3D moments) in blocks (AIJ: MUMPS' LDL^T does not read
         #: BAIJ, a single group's matrix)
@@ -403,9 +403,14 @@ class Solver:
     @staticmethod
     def _linear_solver(problem: BeamProblem) -> str:
         choice = problem.scene.solver.linear_solver
+        serial = problem.beam_mesh.comm.size == 1
         if choice == "auto":
-            serial = problem.beam_mesh.comm.size == 1
-            return "petsc" if serial and len(problem.unknowns) == 1 else "mumps"
+            return "band" if serial and len(problem.unknowns) == 1 else "mumps"
+        if choice in ("band", "petsc") and not serial:
+            raise ValueError(
+                f"[solver] linear_solver = {choice!r} is serial: use 'mumps' or 'auto' on "
+                f"{problem.beam_mesh.comm.size} MPI processes"
+            )
         return choice
 
     def use_mumps(self) -> None:
@@ -501,7 +506,7 @@ class Solver:
         codes: Any = PETSc.SNES.ConvergedReason
         if (
             reason in (codes.DIVERGED_LINEAR_SOLVE, codes.DIVERGED_FUNCTION_NANORINF)
-            and self.linear_solver == "petsc"
+            and self.linear_solver in ("band", "petsc")
             and self.problem.scene.solver.linear_solver == "auto"
         ):
             self.use_mumps()
@@ -774,16 +779,22 @@ def _lu_options(solver: str, symmetric: bool = False, parallel: bool = False) ->
     between the ranks (AMD's does not, and its factorisation was slower on 2 ranks than on
     one); it costs the chain's first step digits and Newton a few more iterations.
     """
-    if solver == "petsc":
-        # Banded block LU on BAIJ: each node's 8 x 8 diagonal block is inverted with partial
+    if solver in ("band", "petsc"):
+        # Block LU on BAIJ: each node's 8 x 8 diagonal block is factorised with partial
         # pivoting, so the gauge multipliers' zero diagonals need no reordering. Without
         # pivoting across blocks it loses digits when EA/EI reaches 1e11; FGMRES on the
         # LU-preconditioned system recovers them (one iteration when they are not lost).
-        return {
+        # "band": the same LU in the matrix's band (fenicsbeam/band.py), PETSc's otherwise.
+        krylov = {
             "ksp_type": "fgmres",  # right-preconditioned, keeps M^-1 v: one LU solve per step
             "ksp_rtol": 1e-6,
             "ksp_atol": 0.0,
             "ksp_max_it": 10,
+        }
+        if solver == "band":
+            return {**krylov, "pc_type": "python", "pc_python_type": "fenicsbeam.band.BandLU"}
+        return {
+            **krylov,
             "pc_factor_mat_solver_type": "petsc",
             "pc_factor_mat_ordering_type": "rcm",
         }

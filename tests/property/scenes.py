@@ -198,7 +198,7 @@ def valid_scenes(
                 ("max_cuts", st.integers(0, 8)),
                 ("rtol", st.sampled_from([1e-12, 1e-10, 1e-6])),
                 ("stol", st.sampled_from([1e-14, 1e-12])),
-                ("linear_solver", st.sampled_from(["auto", "petsc", "mumps"])),
+                ("linear_solver", st.sampled_from(["auto", "band", "petsc", "mumps"])),
                 ("path", st.sampled_from(["load", "arclength"])),
                 ("max_steps", st.integers(1, 500)),
                 ("stability", st.booleans()),

@@ -1,0 +1,201 @@
+r"""Block LU of a single group's banded Newton matrix (serial BAIJ), a PETSc Python ``PC``.
+
+A single group's Newton matrix (one beam, or beams that share no vertex, on one rank) is
+block banded in DOLFINx's numbering of the nodes: a P1 beam's is block tridiagonal, of
+8 x 8 node blocks in 3D. PETSc's block LU (``MatLUFactorNumeric_SeqBAIJ_N``) factorises it
+with generic block kernels for that block size: explicit LINPACK inverses of the diagonal
+blocks and a BLAS call per 8 x 8 product, 14 ms of a 45 ms Newton iteration on 10 000
+elements (``benchmarks/bench_newton.py``). :class:`BandLU` computes the same
+factorisation, block Gaussian elimination with partial pivoting inside each diagonal block
+and none across blocks,
+
+.. math::
+
+    A = (L + D)\,(I + D^{-1} U_A), \qquad
+    D_k = A_{kk} - \sum_{i<k} L_{ki} D_i^{-1} A_{ik},
+
+in the band, in C code whose block size is a constant (``band.c``, compiled once into the JIT
+cache and loaded with :mod:`ctypes`): each diagonal block is factorised, not inverted, and
+the loops over a block's rows unroll. The matrix is read in place from PETSc's BAIJ arrays.
+
+It stands in for ``PCLU`` inside the FGMRES of the ``"petsc"`` linear solver, which
+recovers what the LU without pivoting across blocks loses (EA/EI of 1e11). A zero or
+non-finite pivot fails the factorisation as PETSc's does (``PC`` failed reason
+``FACTOR_NUMERIC_ZEROPIVOT``), and the solver falls back on MUMPS. A matrix wider than
+:data:`MAX_WIDTH` blocks (not a single group's) is handed to PETSc's block LU.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shlex
+import subprocess
+import sysconfig
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from petsc4py import PETSc
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["MAX_BLOCK", "MAX_WIDTH", "BandLU", "bandwidth", "library"]
+
+#: The widest band (blocks on either side of the diagonal) factorised in the band; a
+#: single beam of degree p has about p.
+MAX_WIDTH = 8
+
+#: The largest node block (3D: 8 unknowns per node).
+MAX_BLOCK = 8
+
+_SOURCE = Path(__file__).with_name("band.c")
+_FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")
+_INT64, _PTR = ctypes.c_int64, ctypes.c_void_p
+_ZERO_PIVOT: Any = PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT
+
+
+@functools.cache
+def library(folder: Path, bs: int) -> ctypes.CDLL:
+    """The compiled ``band.c`` of block size ``bs`` in ``folder`` (compiled there first if not).
+
+    The library's name holds the block size and a hash of the source, the compiler and its
+    flags. It is compiled to a temporary name and renamed, so that processes compiling at
+    once (``pytest`` workers, several runs) never load a half-written file. One block size
+    compiles in about 0.6 s.
+    """
+    if not 1 <= bs <= MAX_BLOCK:
+        raise ValueError(f"the band's LU takes blocks of 1 to {MAX_BLOCK} rows, not {bs}")
+    source = _SOURCE.read_bytes()
+    compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
+    digest = hashlib.sha256(source + repr((compiler, _FLAGS)).encode()).hexdigest()[:16]
+    target = folder / f"libfenicsbeam_band{bs}_{digest}.so"
+    if not target.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            built = Path(tmp) / target.name
+            subprocess.run(
+                [*compiler, *_FLAGS, f"-DBLOCK_SIZE={bs}", str(_SOURCE), "-o", str(built), "-lm"],
+                check=True, capture_output=True,
+            )  # fmt: skip
+            os.replace(built, target)
+    lib = ctypes.CDLL(str(target))
+    lib.band_factor.restype = _INT64
+    lib.band_factor.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR, _PTR]
+    lib.band_solve.restype = None
+    lib.band_solve.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR]
+    return lib
+
+
+@functools.cache
+def _petsc() -> ctypes.CDLL:
+    """PETSc's library, through petsc4py's extension module (which links it)."""
+    lib = ctypes.CDLL(PETSc.__file__)
+    for name in ("MatSeqBAIJGetArray", "MatSeqBAIJRestoreArray"):
+        getattr(lib, name).argtypes = [_PTR, ctypes.POINTER(ctypes.POINTER(ctypes.c_double))]
+    return lib
+
+
+def bandwidth(ia: npt.NDArray[np.integer], ja: npt.NDArray[np.integer]) -> int:
+    """The largest distance of a nonzero block from the diagonal, in blocks (CSR ``ia, ja``)."""
+    rows = np.repeat(np.arange(len(ia) - 1, dtype=np.int32), np.diff(ia))
+    return int(np.abs(ja - rows).max(initial=0))
+
+
+def _address(a: npt.NDArray[Any]) -> int:
+    return a.ctypes.data
+
+
+class BandLU:
+    """PETSc Python ``PC`` context: the block LU of a serial BAIJ matrix in its band.
+
+    The ``"band"`` linear solver makes it through PETSc's options (``pc_type = python``,
+    ``pc_python_type = fenicsbeam.band.BandLU``).
+
+    Args:
+        folder: where the compiled ``band.c`` is kept (default: the JIT cache,
+            :func:`fenicsbeam.solver.cache_dir`).
+    """
+
+    def __init__(self, folder: Path | None = None):
+        """Nothing is compiled or allocated until the first set-up."""
+        self.folder = folder
+        self._lib: ctypes.CDLL | None = None
+        self._pattern: tuple[int, float] | None = None
+        self._fallback: PETSc.PC | None = None
+        self._failed = False
+
+    def setUp(self, pc: PETSc.PC) -> None:  # noqa: N802  (petsc4py's name)
+        """Factorise the operator (its pattern is read at the first call, and when it changes)."""
+        A, _ = pc.getOperators()
+        key = (A.handle, A.getInfo()["nz_allocated"])
+        if key != self._pattern:
+            self._read_pattern(pc, A)
+            self._pattern = key
+        if self._fallback is not None:
+            self._fallback.setOperators(A)
+            self._fallback.setUp()
+            return
+        assert self._lib is not None
+        values = ctypes.POINTER(ctypes.c_double)()
+        petsc = _petsc()
+        petsc.MatSeqBAIJGetArray(A.handle, ctypes.byref(values))
+        try:
+            zero = self._lib.band_factor(
+                self.n, self.width, _address(self.ia), _address(self.ja),
+                ctypes.cast(values, ctypes.c_void_p).value, _address(self.F),
+                _address(self.pivots),
+            )  # fmt: skip
+        finally:
+            petsc.MatSeqBAIJRestoreArray(A.handle, ctypes.byref(values))
+        self._failed = zero != 0
+        if self._failed:
+            pc.setFailedReason(_ZERO_PIVOT)
+
+    def _read_pattern(self, pc: PETSc.PC, A: PETSc.Mat) -> None:
+        ia, ja = A.getRowIJ(symmetric=False, compressed=True)
+        self.bs = A.getBlockSize()
+        self.n = len(ia) - 1
+        self.width = bandwidth(ia, ja)
+        if A.getType() != PETSc.Mat.Type.SEQBAIJ or self.width > MAX_WIDTH or self.bs > MAX_BLOCK:
+            self._fallback = PETSc.PC().create(pc.getComm())
+            self._fallback.setType("lu")
+            self._fallback.setFactorSolverType("petsc")
+            self._fallback.setFactorOrdering("rcm")
+            return
+        self._fallback = None
+        if self.folder is None:
+            from fenicsbeam.solver import cache_dir  # (the solver imports this module's users)
+
+            self.folder = cache_dir()
+        self._lib = library(self.folder, self.bs)
+        self.ia = np.ascontiguousarray(ia, dtype=np.int32)
+        self.ja = np.ascontiguousarray(ja, dtype=np.int32)
+        self.F = np.empty(self.n * (2 * self.width + 1) * self.bs**2)
+        self.pivots = np.empty(self.n * self.bs, dtype=np.int32)
+
+    def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        """``y = A^-1 x`` from the factorisation."""
+        if self._fallback is not None:
+            self._fallback.apply(x, y)
+            return
+        assert self._lib is not None
+        if self._failed:  # (PETSc's PCApply of a failed factorisation)
+            y.set(np.inf)
+            return
+        b = x.getArray(readonly=True)
+        out = y.getArray()
+        self._lib.band_solve(
+            self.n, self.width, _address(self.F), _address(self.pivots),
+            _address(b), _address(out),
+        )  # fmt: skip
+
+    def reset(self, pc: PETSc.PC) -> None:
+        """Forget the pattern and the factor."""
+        self._pattern = None
+        if self._fallback is not None:
+            self._fallback.destroy()
+            self._fallback = None

@@ -1,0 +1,140 @@
+"""The band's block LU (fenicsbeam/band.py) against dense solves, PETSc's LU and its failures."""
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import numpy as np
+import pytest
+
+from fenicsbeam.band import MAX_WIDTH, BandLU, bandwidth
+
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the band's LU is serial")
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """One folder for the compiled library of this module's tests."""
+    return tmp_path_factory.mktemp("band")
+
+
+def banded(n: int, bs: int, width: int, seed: int = 0) -> np.ndarray:
+    """A dense block-banded matrix whose diagonal blocks need row pivoting (zero diagonals).
+
+    Each diagonal block is a row permutation of a dominant block, so its own diagonal holds
+    zeros; the blocks off the diagonal are small, so that no pivoting across blocks is needed.
+    """
+    rng = np.random.default_rng(seed)
+    A = np.zeros((n * bs, n * bs))
+    for i in range(n):
+        for j in range(max(0, i - width), min(n, i + width + 1)):
+            block = rng.uniform(-0.5, 0.5, (bs, bs)) / (2 * width + 1)
+            if i == j:
+                block = (block + 4 * np.eye(bs))[np.roll(np.arange(bs), 1)]
+                if bs > 1:
+                    block[np.diag_indices(bs)] = 0.0
+            A[i * bs : (i + 1) * bs, j * bs : (j + 1) * bs] = block
+    return A
+
+
+def baij(A: np.ndarray, bs: int) -> PETSc.Mat:
+    """``A`` as a PETSc SeqBAIJ matrix of its nonzero blocks."""
+    n = A.shape[0] // bs
+    blocks = A.reshape(n, bs, n, bs).transpose(0, 2, 1, 3)
+    nonzero = (blocks != 0).any(axis=(2, 3))  # (NaN blocks too)
+    M = PETSc.Mat().createBAIJ(A.shape, bs, nnz=nonzero.sum(axis=1).astype(np.int32),
+                               comm=MPI.COMM_SELF)  # fmt: skip
+    for i, j in zip(*np.nonzero(nonzero), strict=True):
+        M.setValuesBlocked([i], [j], blocks[i, j])
+    M.assemble()
+    return M
+
+
+def solver(M: PETSc.Mat, folder) -> PETSc.KSP:
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("python")
+    pc.setPythonContext(BandLU(folder))
+    ksp.setOperators(M)
+    return ksp
+
+
+@pytest.mark.parametrize(("bs", "width"), [(1, 1), (3, 1), (5, 2), (7, 1), (8, 1), (8, 3)])
+def test_the_band_solves_as_a_dense_lu(folder, bs, width):
+    """Each block size's specialisation, bandwidths of 1-3, row pivoting inside the blocks."""
+    n = 40
+    A = banded(n, bs, width, seed=bs + 10 * width)
+    assert bs == 1 or np.count_nonzero(np.diag(A) == 0) == n * bs  # pivoting is needed
+    M = baij(A, bs)
+    b = np.random.default_rng(1).uniform(-1, 1, n * bs)
+    ksp = solver(M, folder)
+    x = M.createVecRight()
+    ksp.solve(PETSc.Vec().createWithArray(b), x)
+    assert ksp.getConvergedReason() > 0
+    context = ksp.getPC().getPythonContext()
+    assert context._fallback is None and context.width == width
+    expected = np.linalg.solve(A, b)
+    assert np.abs(x.array - expected).max() < 1e-13 * np.abs(expected).max()
+
+
+def test_a_new_matrix_of_the_same_pattern_is_factorised_again(folder):
+    """The pattern is read once; new values are factorised at each set-up."""
+    A = banded(30, 8, 1)
+    M = baij(A, 8)
+    ksp = solver(M, folder)
+    b = PETSc.Vec().createWithArray(np.ones(240))
+    x = M.createVecRight()
+    ksp.solve(b, x)
+    M.scale(2.0)
+    ksp.setOperators(M)
+    ksp.solve(b, x)
+    assert np.abs(x.array - np.linalg.solve(2 * A, np.ones(240))).max() < 1e-13
+
+
+def test_a_zero_pivot_fails_the_factorisation(folder):
+    """A singular diagonal block (a node with no stiffness): PETSc's zero-pivot reason."""
+    A = banded(20, 8, 1)
+    A[8 * 5 + 3, :] = 0.0  # a zero row in block 5
+    M = baij(A, 8)
+    ksp = solver(M, folder)
+    x = M.createVecRight()
+    ksp.solve(PETSc.Vec().createWithArray(np.ones(160)), x)
+    assert ksp.getConvergedReason() == PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED
+    assert ksp.getPC().getFailedReason() == PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT
+    assert np.isinf(x.array).all()  # (as PETSc's PCApply of a failed factorisation)
+
+
+def test_a_non_finite_entry_fails_the_factorisation(folder):
+    A = banded(20, 8, 1)
+    A[8 * 7 + 2, 8 * 7 + 4] = np.nan
+    M = baij(A, 8)
+    ksp = solver(M, folder)
+    ksp.solve(PETSc.Vec().createWithArray(np.ones(160)), M.createVecRight())
+    assert ksp.getConvergedReason() == PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED
+
+
+def test_a_wide_matrix_goes_to_petscs_lu(folder):
+    """Blocks farther than MAX_WIDTH from the diagonal: PETSc's block LU, the same answer."""
+    n, bs = 30, 3
+    A = banded(n, bs, 1)
+    A[:bs, -bs:] = 0.01 * np.eye(bs)  # a corner block: bandwidth n - 1
+    A[-bs:, :bs] = 0.01 * np.eye(bs)
+    M = baij(A, bs)
+    ia, ja = M.getRowIJ(symmetric=False, compressed=True)
+    assert bandwidth(ia, ja) == n - 1 > MAX_WIDTH
+    ksp = solver(M, folder)
+    x = M.createVecRight()
+    b = np.linspace(-1, 1, n * bs)
+    ksp.solve(PETSc.Vec().createWithArray(b), x)
+    assert ksp.getPC().getPythonContext()._fallback is not None
+    assert np.abs(x.array - np.linalg.solve(A, b)).max() < 1e-12
+
+
+def test_the_library_is_compiled_once_into_its_folder(tmp_path):
+    """One shared library per source and compiler, named by their hash."""
+    A = banded(10, 4, 1)
+    for _ in range(2):
+        ksp = solver(baij(A, 4), tmp_path)
+        ksp.solve(PETSc.Vec().createWithArray(np.ones(40)), PETSc.Vec().createSeq(40))
+    built = list(tmp_path.glob("libfenicsbeam_band4_*.so"))
+    assert len(built) == 1 and not [p for p in tmp_path.iterdir() if p.is_dir()]
