@@ -3,6 +3,7 @@
 import dataclasses
 
 from mpi4py import MPI
+from petsc4py import PETSc
 
 import numpy as np
 import pytest
@@ -12,13 +13,14 @@ from fenicsbeam.band import BandLU
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.solver import Solver, solve
 
-pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the block LUs are serial")
+serial = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the block LUs are serial")
 
 
 def with_solver(scene, name):
     return dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, linear_solver=name))
 
 
+@serial
 def test_band_petsc_and_mumps_agree():
     tips, iterations = {}, {}
     for name in ("band", "petsc", "mumps"):
@@ -31,6 +33,7 @@ def test_band_petsc_and_mumps_agree():
     assert iterations["band"] == iterations["petsc"]  # the same LU, to round-off
 
 
+@serial
 def test_auto_picks_the_band_for_one_beam_and_can_switch():
     problem = BeamProblem(bend45(P=600.0, elements=8))
     solver = Solver(problem)
@@ -41,3 +44,42 @@ def test_auto_picks_the_band_for_one_beam_and_can_switch():
     assert solver.snes.getKSP().getPC().getFactorSolverType() == "mumps"
     report = solver.solve()
     assert report.converged
+
+
+@serial
+def test_a_zero_pivot_of_the_band_switches_to_mumps(monkeypatch):
+    """The band's LU meets a zero pivot (made to, at its first factorisation): MUMPS takes over."""
+    set_up = BandLU.setUp
+    calls = []
+
+    def first_fails(self, pc):
+        set_up(self, pc)
+        if not calls:
+            pc.setFailedReason(PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT)
+            self._failed = True
+        calls.append(pc)
+
+    monkeypatch.setattr(BandLU, "setUp", first_fails)
+    scene = bend45(P=600.0, elements=16)
+    problem = BeamProblem(scene)
+    solver = Solver(problem)
+    assert solver.linear_solver == "band"
+    report = solver.solve()
+    assert report.converged and solver.linear_solver == "mumps" and len(calls) == 1
+    reference, _ = solve(with_solver(scene, "mumps"))
+    tip = problem.end_state("bend", "end")[0]
+    assert np.linalg.norm(tip - reference.end_state("bend", "end")[0]) < 1e-9
+
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("name", ["band", "petsc"])
+def test_the_block_lus_are_serial(name):
+    """On more than one process a block LU is a ValueError naming the key, before compiling."""
+    scene = with_solver(bend45(P=600.0, elements=8), name)
+    problem = BeamProblem(scene)
+    if MPI.COMM_WORLD.size == 1:
+        assert Solver(problem).linear_solver == name
+        return
+    with pytest.raises(ValueError, match=rf"\[solver\] linear_solver = '{name}' is serial"):
+        Solver(problem)
