@@ -1,10 +1,10 @@
 """Cost of one Newton iteration on a single beam of N P1 elements, split by phase.
 
-Run: ``.venv/bin/python benchmarks/bench_newton.py [N ...]`` (default 1000 10000).
-Residual and Jacobian assembly, LU factorisation (numeric, the symbolic one reused) and
-the triangular solves (GMRES on the LU-preconditioned system for PETSc's block LU), for
-PETSc's LU (BAIJ) with the "mip" and the exact tangent, and MUMPS (best of 9 repetitions,
-warm JIT cache).
+Run: ``.venv/bin/python benchmarks/bench_newton.py [N ...] [--degree P]`` (default 1000
+10000, P1). Residual and Jacobian assembly, LU factorisation (numeric, the symbolic one
+reused) and the triangular solves (FGMRES on the LU-preconditioned system for the block
+LUs), for the band's block LU (``fenicsbeam/band.py``) with the "mip" and the exact tangent,
+PETSc's block LU (both on BAIJ) and MUMPS (best of 9 repetitions, warm JIT cache).
 """
 
 import math
@@ -21,13 +21,13 @@ from fenicsbeam.scene import Beam, Load, Scene, Section, SolverOptions, Support
 from fenicsbeam.solver import Solver
 
 
-def beam(n: int, linear_solver: str, tangent: str = "mip") -> Scene:
+def beam(n: int, linear_solver: str, tangent: str = "mip", degree: int = 1) -> Scene:
     section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
     return Scene(
         beams=(Beam("b", n, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
         supports=(Support("b", "start", "clamp"),),
         loads=(Load("b", "end", force=(0, 2.0, 0.3)),),
-        solver=SolverOptions(degree=1, steps=1, linear_solver=linear_solver, tangent=tangent),  # type: ignore[arg-type]
+        solver=SolverOptions(degree=degree, steps=1, linear_solver=linear_solver, tangent=tangent),  # type: ignore[arg-type]
     )
 
 
@@ -41,15 +41,14 @@ def timed(f, repeat: int = 9) -> float:
     return 1e3 * best
 
 
-def main(sizes: list[int]) -> None:
+def main(sizes: list[int], degree: int = 1) -> None:
     print(
-        f"{'elements':>8} {'unknowns':>8} {'LU':>6} {'tangent':>7} {'residual ms':>11} "
-        f"{'jacobian ms':>11} "
-        f"{'factor ms':>9} {'solve ms':>8} {'total ms':>8}"
+        f"{'degree':>6} {'elements':>8} {'unknowns':>8} {'LU':>6} {'tangent':>7} "
+        f"{'residual ms':>11} {'jacobian ms':>11} {'factor ms':>9} {'solve ms':>8} {'total ms':>8}"
     )
     for n in sizes:
         for lu, tangent in (("band", "mip"), ("band", "exact"), ("petsc", "mip"), ("mumps", "mip")):
-            problem = BeamProblem(beam(n, lu, tangent), MPI.COMM_SELF)
+            problem = BeamProblem(beam(n, lu, tangent, degree), MPI.COMM_SELF)
             solver = Solver(problem)
             problem.set_load_factor(1.0)
             nlp, snes = solver._nlp, solver.snes
@@ -71,11 +70,17 @@ def main(sizes: list[int]) -> None:
             t_sol = timed(lambda: ksp.solve(b, y))  # noqa: B023
             size = x.getSize()
             print(
-                f"{n:>8} {size:>8} {lu:>6} {tangent:>7} {t_res:>11.1f} {t_jac:>11.1f} "
-                f"{t_fac:>9.1f} {t_sol:>8.1f} {t_res + t_jac + t_fac + t_sol:>8.1f}"
+                f"{degree:>6} {n:>8} {size:>8} {lu:>6} {tangent:>7} {t_res:>11.2f} {t_jac:>11.2f} "
+                f"{t_fac:>9.2f} {t_sol:>8.2f} {t_res + t_jac + t_fac + t_sol:>8.2f}"
             )
             assert np.isfinite(y.norm())
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [1000, 10000])
+    args = sys.argv[1:]
+    p = 1
+    if "--degree" in args:
+        i = args.index("--degree")
+        p = int(args[i + 1])
+        del args[i : i + 2]
+    main([int(a) for a in args] or [1000, 10000], p)

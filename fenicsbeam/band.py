@@ -3,26 +3,31 @@ r"""Block LU of a single group's banded Newton matrix (serial BAIJ), a PETSc Pyt
 A single group's Newton matrix (one beam, or beams that share no vertex, on one rank) is
 block banded in DOLFINx's numbering of the nodes: a P1 beam's is block tridiagonal, of
 8 x 8 node blocks in 3D. PETSc's block LU (``MatLUFactorNumeric_SeqBAIJ_N``) factorises it
-with generic block kernels for that block size: explicit LINPACK inverses of the diagonal
-blocks and a BLAS call per 8 x 8 product, 14 ms of a 45 ms Newton iteration on 10 000
-elements (``benchmarks/bench_newton.py``). :class:`BandLU` computes the same
-factorisation, block Gaussian elimination with partial pivoting inside each diagonal block
-and none across blocks,
+with generic kernels for that block size: explicit LINPACK inverses of the diagonal blocks
+and a BLAS call per 8 x 8 product, 15 ms of a 46 ms Newton iteration on 10 000 elements
+(``benchmarks/bench_newton.py``). :class:`BandLU` computes the same factorisation, block
+Gaussian elimination with partial pivoting inside each diagonal block and none across
+blocks, row by row in the band:
 
 .. math::
 
-    A = (L + D)\,(I + D^{-1} U_A), \qquad
-    D_k = A_{kk} - \sum_{i<k} L_{ki} D_i^{-1} A_{ik},
+    A = (L + D)(I + W), \quad
+    L_{kj} = A_{kj} - \sum_{i<j} L_{ki} W_{ij} \ (j < k), \quad
+    D_k = A_{kk} - \sum_{i<k} L_{ki} W_{ik}, \quad
+    W_{kj} = D_k^{-1} \Big(A_{kj} - \sum_{i<k} L_{ki} W_{ij}\Big) \ (j > k),
 
-in the band, in C code whose block size is a constant (``band.c``, compiled once into the JIT
-cache and loaded with :mod:`ctypes`): each diagonal block is factorised, not inverted, and
-the loops over a block's rows unroll. The matrix is read in place from PETSc's BAIJ arrays.
+in C code whose block size is a constant (``band.c``, compiled once per block size into the
+JIT cache and loaded with :mod:`ctypes`): each diagonal block is factorised, not inverted,
+and the loops over a block's rows unroll and vectorise. The matrix is read in place from
+PETSc's BAIJ arrays. On 10 000 P1 elements it takes 9 ms.
 
-It stands in for ``PCLU`` inside the FGMRES of the ``"petsc"`` linear solver, which
-recovers what the LU without pivoting across blocks loses (EA/EI of 1e11). A zero or
-non-finite pivot fails the factorisation as PETSc's does (``PC`` failed reason
-``FACTOR_NUMERIC_ZEROPIVOT``), and the solver falls back on MUMPS. A matrix wider than
-:data:`MAX_WIDTH` blocks (not a single group's) is handed to PETSc's block LU.
+It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
+for P1 beams of at least :data:`BAND_NODES` nodes), which recovers what the LU without
+pivoting across blocks loses (EA/EI of 1e11). A zero or non-finite pivot, or an entry that
+is not finite, fails the factorisation as PETSc's does (``PC`` failed reason
+``FACTOR_NUMERIC_ZEROPIVOT``, the solve's output infinite), and the solver falls back on
+MUMPS. A matrix whose band is wider than :data:`MAX_WIDTH` blocks (not a single group's) is
+handed to PETSc's block LU.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from petsc4py import PETSc
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MAX_BLOCK", "MAX_WIDTH", "BandLU", "bandwidth", "library"]
+__all__ = ["BAND_NODES", "MAX_BLOCK", "MAX_WIDTH", "BandLU", "bandwidth", "library"]
 
 #: The widest band (blocks on either side of the diagonal) factorised in the band; a
 #: single beam of degree p has about p.
@@ -51,6 +56,13 @@ MAX_WIDTH = 8
 
 #: The largest node block (3D: 8 unknowns per node).
 MAX_BLOCK = 8
+
+#: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
+#: the band's LU: a block tridiagonal matrix, whose band LU is faster than PETSc's from a few
+#: hundred nodes on (0.85 against 1.18 ms at 1000 elements, 9 against 14 ms at 10 000:
+#: ``benchmarks/bench_newton.py``). On fewer nodes, and with P2 or P3 (a band of 3 or 5
+#: blocks in DOLFINx's numbering, which it fills), PETSc's sparse block LU is faster.
+BAND_NODES = 500
 
 _SOURCE = Path(__file__).with_name("band.c")
 _FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")
@@ -92,21 +104,23 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
 
 @functools.cache
 def _petsc() -> ctypes.CDLL:
-    """PETSc's library, through petsc4py's extension module (which links it)."""
-    lib = ctypes.CDLL(PETSc.__file__)
-    for name in ("MatSeqBAIJGetArray", "MatSeqBAIJRestoreArray"):
-        getattr(lib, name).argtypes = [_PTR, ctypes.POINTER(ctypes.POINTER(ctypes.c_double))]
-    return lib
+    """PETSc's library, through petsc4py's extension module (which links it).
+
+    Its functions are called with ``c_void_p`` handles and ``byref`` pointers: a call costs
+    far less than petsc4py's ``getArray`` and numpy's ``ctypes.data``.
+    """
+    return ctypes.CDLL(PETSc.__file__)
+
+
+def _check(error: int, name: str) -> None:
+    if error:
+        raise RuntimeError(f"PETSc's {name} failed (error {error})")
 
 
 def bandwidth(ia: npt.NDArray[np.integer], ja: npt.NDArray[np.integer]) -> int:
     """The largest distance of a nonzero block from the diagonal, in blocks (CSR ``ia, ja``)."""
     rows = np.repeat(np.arange(len(ia) - 1, dtype=np.int32), np.diff(ia))
     return int(np.abs(ja - rows).max(initial=0))
-
-
-def _address(a: npt.NDArray[Any]) -> int:
-    return a.ctypes.data
 
 
 class BandLU:
@@ -140,17 +154,14 @@ class BandLU:
             self._fallback.setUp()
             return
         assert self._lib is not None
-        values = ctypes.POINTER(ctypes.c_double)()
-        petsc = _petsc()
-        petsc.MatSeqBAIJGetArray(A.handle, ctypes.byref(values))
+        petsc, mat, values = _petsc(), ctypes.c_void_p(A.handle), ctypes.byref(self._values)
+        _check(petsc.MatSeqBAIJGetArray(mat, values), "MatSeqBAIJGetArray")
         try:
             zero = self._lib.band_factor(
-                self.n, self.width, _address(self.ia), _address(self.ja),
-                ctypes.cast(values, ctypes.c_void_p).value, _address(self.F),
-                _address(self.pivots),
-            )  # fmt: skip
+                self.n, self.width, *self._pattern_arrays, self._values, *self._factor_arrays
+            )
         finally:
-            petsc.MatSeqBAIJRestoreArray(A.handle, ctypes.byref(values))
+            _check(petsc.MatSeqBAIJRestoreArray(mat, values), "MatSeqBAIJRestoreArray")
         self._failed = zero != 0
         if self._failed:
             pc.setFailedReason(_ZERO_PIVOT)
@@ -172,10 +183,14 @@ class BandLU:
 
             self.folder = cache_dir()
         self._lib = library(self.folder, self.bs)
+        # kept alive here, passed by address
         self.ia = np.ascontiguousarray(ia, dtype=np.int32)
         self.ja = np.ascontiguousarray(ja, dtype=np.int32)
         self.F = np.empty(self.n * (2 * self.width + 1) * self.bs**2)
         self.pivots = np.empty(self.n * self.bs, dtype=np.int32)
+        self._pattern_arrays = (self.ia.ctypes.data, self.ja.ctypes.data)
+        self._factor_arrays = (self.F.ctypes.data, self.pivots.ctypes.data)
+        self._values, self._b, self._x = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.c_void_p()
 
     def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
         """``y = A^-1 x`` from the factorisation."""
@@ -186,12 +201,13 @@ class BandLU:
         if self._failed:  # (PETSc's PCApply of a failed factorisation)
             y.set(np.inf)
             return
-        b = x.getArray(readonly=True)
-        out = y.getArray()
-        self._lib.band_solve(
-            self.n, self.width, _address(self.F), _address(self.pivots),
-            _address(b), _address(out),
-        )  # fmt: skip
+        petsc, b, out = _petsc(), self._b, self._x
+        vx, vy = ctypes.c_void_p(x.handle), ctypes.c_void_p(y.handle)
+        _check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
+        _check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
+        self._lib.band_solve(self.n, self.width, *self._factor_arrays, b, out)
+        _check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
+        _check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
     def reset(self, pc: PETSc.PC) -> None:
         """Forget the pattern and the factor."""

@@ -226,11 +226,12 @@ class SolverOptions:
             stage to ``rtol``, as are the steps that are read (a recorded load path).
         stol: relative Newton step tolerance (below the residual's round-off floor).
         linear_solver: LU of the Newton systems: ``"band"`` (block LU in the band of a
-            single group's matrix, serial: :mod:`fenicsbeam.band`; the fastest on single
-            beams), ``"petsc"`` (PETSc's own block LU of the same kind, RCM ordering),
-            ``"mumps"`` (any problem, parallel), or ``"auto"`` (the band's for a single
-            group of beams in serial, MUMPS otherwise, and MUMPS whenever a block LU meets
-            a zero pivot).
+            single group's matrix, serial: :mod:`fenicsbeam.band`; the fastest on long P1
+            beams), ``"petsc"`` (PETSc's own block LU of the same kind, RCM ordering, serial;
+            the fastest on other single beams), ``"mumps"`` (any problem, parallel), or
+            ``"auto"`` (for a single group of beams in serial the band's with P1 and at
+            least ``fenicsbeam.band.BAND_NODES`` nodes, else PETSc's; MUMPS otherwise, and
+            MUMPS whenever a block LU meets a zero pivot).
         path: ``"load"`` (load control: the load factor rises in ``steps`` increments) or
             ``"arclength"`` (Crisfield's cylindrical arc length: the load factor is an
             unknown, so limit points, snap-through and snap-back are passed; the first arc

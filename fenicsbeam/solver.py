@@ -26,8 +26,8 @@ import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
 
+from fenicsbeam import band, nodal, recipe
 from fenicsbeam import jit as jit_forms
-from fenicsbeam import nodal, recipe
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.assembly import Callbacks, create_matrix
 from fenicsbeam.joints import KINDS
@@ -405,7 +405,12 @@ class Solver:
         choice = problem.scene.solver.linear_solver
         serial = problem.beam_mesh.comm.size == 1
         if choice == "auto":
-            return "band" if serial and len(problem.unknowns) == 1 else "mumps"
+            if not serial or len(problem.unknowns) > 1:
+                return "mumps"
+            # the band's LU is faster on long P1 beams (block tridiagonal), PETSc's elsewhere
+            scene = problem.scene
+            nodes = sum(b.elements for b in scene.beams) + len(scene.beams)
+            return "band" if scene.solver.degree == 1 and nodes >= band.BAND_NODES else "petsc"
         if choice in ("band", "petsc") and not serial:
             raise ValueError(
                 f"[solver] linear_solver = {choice!r} is serial: use 'mumps' or 'auto' on "

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from cases import bend45
 
-from fenicsbeam.band import BandLU
+from fenicsbeam.band import BAND_NODES, BandLU
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.solver import Solver, solve
 
@@ -34,16 +34,28 @@ def test_band_petsc_and_mumps_agree():
 
 
 @serial
-def test_auto_picks_the_band_for_one_beam_and_can_switch():
+def test_auto_picks_petscs_lu_for_one_beam_and_can_switch():
     problem = BeamProblem(bend45(P=600.0, elements=8))
     solver = Solver(problem)
-    assert solver.linear_solver == "band"
-    pc = solver.snes.getKSP().getPC()
-    assert pc.getType() == "python" and isinstance(pc.getPythonContext(), BandLU)
+    assert solver.linear_solver == "petsc"
+    assert solver.snes.getKSP().getPC().getFactorSolverType() == "petsc"
     solver.use_mumps()
     assert solver.snes.getKSP().getPC().getFactorSolverType() == "mumps"
     report = solver.solve()
     assert report.converged
+
+
+@serial
+@pytest.mark.parametrize(("elements", "degree", "expected"), [
+    (BAND_NODES - 1, 1, "band"), (BAND_NODES - 2, 1, "petsc"), (BAND_NODES, 2, "petsc"),
+])  # fmt: skip
+def test_auto_picks_the_band_for_a_long_p1_beam(elements, degree, expected):
+    scene = bend45(P=600.0, elements=elements)
+    scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, degree=degree))
+    solver = Solver(BeamProblem(scene))
+    assert solver.linear_solver == expected
+    pc = solver.snes.getKSP().getPC()
+    assert isinstance(pc.getPythonContext(), BandLU) if expected == "band" else pc.getType() == "lu"
 
 
 @serial
@@ -60,7 +72,8 @@ def test_a_zero_pivot_of_the_band_switches_to_mumps(monkeypatch):
         calls.append(pc)
 
     monkeypatch.setattr(BandLU, "setUp", first_fails)
-    scene = bend45(P=600.0, elements=16)
+    scene = bend45(P=600.0, elements=BAND_NODES)
+    scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, degree=1))
     problem = BeamProblem(scene)
     solver = Solver(problem)
     assert solver.linear_solver == "band"

@@ -93,8 +93,7 @@ def test_ldlt_and_lu_give_the_same_equilibrium(name: str) -> None:
 
 
 def test_a_single_group_keeps_its_block_lu() -> None:
-    """One group in serial: the band's block LU on BAIJ, not MUMPS (see test_linear_solvers)."""
+    """One group in serial: PETSc's block LU on BAIJ, not MUMPS (see test_linear_solvers)."""
     solver = Solver(BeamProblem(SCENES["elastica"](), MPI.COMM_SELF))
     assert not solver.symmetric
-    assert solver.snes.getKSP().getPC().getType() == "python"
-    assert solver._nlp.A.getType() == "seqbaij"
+    assert solver.snes.getKSP().getPC().getFactorSolverType() == "petsc"
