@@ -58,11 +58,11 @@ MAX_WIDTH = 8
 MAX_BLOCK = 8
 
 #: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
-#: the band's LU: a block tridiagonal matrix, whose band LU is faster than PETSc's from a few
-#: hundred nodes on (0.85 against 1.18 ms at 1000 elements, 9 against 14 ms at 10 000:
-#: ``benchmarks/bench_newton.py``). On fewer nodes, and with P2 or P3 (a band of 3 or 5
-#: blocks in DOLFINx's numbering, which it fills), PETSc's sparse block LU is faster.
-BAND_NODES = 500
+#: the band's LU: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
+#: elements and faster from 300 on (0.27 against 0.35 ms, 8.9 against 15.3 ms at 10 000:
+#: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
+#: numbering, which it fills) PETSc's sparse block LU is faster (``--degree 2``, ``3``).
+BAND_NODES = 300
 
 _SOURCE = Path(__file__).with_name("band.c")
 _FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")

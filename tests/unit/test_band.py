@@ -6,7 +6,7 @@ from petsc4py import PETSc
 import numpy as np
 import pytest
 
-from fenicsbeam.band import MAX_WIDTH, BandLU, bandwidth
+from fenicsbeam.band import MAX_BLOCK, MAX_WIDTH, BandLU, bandwidth
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the band's LU is serial")
 
@@ -59,7 +59,9 @@ def solver(M: PETSc.Mat, folder) -> PETSc.KSP:
     return ksp
 
 
-@pytest.mark.parametrize(("bs", "width"), [(1, 1), (3, 1), (5, 2), (7, 1), (8, 1), (8, 3)])
+@pytest.mark.parametrize(
+    ("bs", "width"), [*((bs, 1) for bs in range(1, MAX_BLOCK + 1)), (5, 2), (8, 3)]
+)
 def test_the_band_solves_as_a_dense_lu(folder, bs, width):
     """Each block size's specialisation, bandwidths of 1-3, row pivoting inside the blocks."""
     n = 40
