@@ -300,8 +300,11 @@ def main(argv: list[str] | None = None) -> None:
         f"per-iteration splits are those of the slowest rank; total "
         f"{time.perf_counter() - t0:.0f} s; {load_average()}.\n",
         markdown_table(HEADERS, [row(r) for r in results]),
-        "\nGrowth with the number of beams N (log-log slope; 1 = linear):\n",
-        growth(results),
+    ]
+    if len({r["beams"] for r in results}) > 1:  # (a slope needs two chain lengths)
+        slope = "\nGrowth with the number of beams N (log-log slope; 1 = linear):\n"
+        text += [slope, growth(results)]
+    text += [
         f"\nPlot: {path.relative_to(ROOT)}; raw numbers: output/benchmarks/chain.json",
     ]
     (OUTPUT / "chain.md").write_text("\n".join(text) + "\n")
