@@ -209,6 +209,18 @@ class BandLU:
         _check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
         _check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
+    def view(self, pc: PETSc.PC, viewer: PETSc.Viewer) -> None:
+        """What ``-ksp_view`` prints of it."""
+        if self._pattern is None:
+            viewer.printfASCII("  the band's block LU (not set up)\n")
+        elif self._fallback is not None:
+            viewer.printfASCII(f"  the band's block LU: {self.width} blocks wide, PETSc's LU\n")
+        else:
+            viewer.printfASCII(
+                f"  the band's block LU: {self.n} block rows of {self.bs}, a band of "
+                f"{self.width} blocks on either side\n"
+            )
+
     def reset(self, pc: PETSc.PC) -> None:
         """Forget the pattern and the factor."""
         self._pattern = None

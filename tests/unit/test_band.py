@@ -140,3 +140,14 @@ def test_the_library_is_compiled_once_into_its_folder(tmp_path):
         ksp.solve(PETSc.Vec().createWithArray(np.ones(40)), PETSc.Vec().createSeq(40))
     built = list(tmp_path.glob("libfenicsbeam_band4_*.so"))
     assert len(built) == 1 and not [p for p in tmp_path.iterdir() if p.is_dir()]
+
+
+def test_ksp_view_names_the_band(folder):
+    ksp = solver(baij(banded(10, 8, 1), 8), folder)
+    ksp.setUp()
+    viewer = PETSc.Viewer().createASCII(str(folder / "view.txt"), comm=MPI.COMM_SELF)
+    ksp.view(viewer)
+    viewer.destroy()
+    assert "the band's block LU: 10 block rows of 8, a band of 1 blocks" in (
+        folder / "view.txt"
+    ).read_text()
