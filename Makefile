@@ -54,7 +54,7 @@ clean:
 .PHONY: docker-check
 docker-check:
 	nice python3 docker/check-recipe.py --apt-option Acquire::Check-Valid-Until=false \
-	  --check "python3 -m pytest -q -p no:cacheprovider tests/test_demos.py tests/unit/test_signature.py tests/unit/test_jit_index.py" \
+	  --check "python3 -m pytest -q -p no:cacheprovider tests/test_demos.py tests/unit/test_signature.py tests/unit/test_jit_index.py tests/unit/test_band.py tests/verification/test_linear_solvers.py" \
 	  --check "fenicsbeam solve meshes/report_chain.toml --json /tmp/chain.json" \
 	  --check "mpiexec -n 2 fenicsbeam solve meshes/report_chain.toml --quiet" \
 	  --check "cd /tmp && fenicsbeam demo bend45 && test -s output/bend45.png"
