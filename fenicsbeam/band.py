@@ -59,8 +59,8 @@ MAX_BLOCK = 8
 
 #: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
 #: the band's LU: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
-#: elements and faster from 300 on (0.27 against 0.35 ms, 8.9 against 15.3 ms at 10 000:
-#: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
+#: elements and faster from 300 on (0.27 against 0.35 ms at 300, 8.9 against 15.3 ms at
+#: 10 000: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
 #: numbering, which it fills) PETSc's sparse block LU is faster (``--degree 2``, ``3``).
 BAND_NODES = 300
 
@@ -89,10 +89,10 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=folder) as tmp:
             built = Path(tmp) / target.name
-            subprocess.run(
-                [*compiler, *_FLAGS, f"-DBLOCK_SIZE={bs}", str(_SOURCE), "-o", str(built), "-lm"],
-                check=True, capture_output=True,
-            )  # fmt: skip
+            command = [*compiler, *_FLAGS, f"-DBLOCK_SIZE={bs}", str(_SOURCE), "-o", str(built)]
+            done = subprocess.run([*command, "-lm"], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"{shlex.join(command)} failed:\n{done.stderr}")
             os.replace(built, target)
     lib = ctypes.CDLL(str(target))
     lib.band_factor.restype = _INT64

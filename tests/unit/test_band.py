@@ -6,6 +6,7 @@ from petsc4py import PETSc
 import numpy as np
 import pytest
 
+from fenicsbeam import band
 from fenicsbeam.band import MAX_BLOCK, MAX_WIDTH, BandLU, bandwidth
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the band's LU is serial")
@@ -151,3 +152,13 @@ def test_ksp_view_names_the_band(folder):
     assert "the band's block LU: 10 block rows of 8, a band of 1 blocks" in (
         folder / "view.txt"
     ).read_text()
+
+
+def test_a_failed_compile_says_why(tmp_path, monkeypatch):
+    """The compiler's own message, and nothing left in the folder."""
+    broken = tmp_path / "band.c"
+    broken.write_text("int band_factor(void) { return }\n")
+    monkeypatch.setattr(band, "_SOURCE", broken)
+    with pytest.raises(RuntimeError, match=r"(?s)-DBLOCK_SIZE=8 .* failed:\n.*error"):
+        band.library(tmp_path / "cache", 8)
+    assert not list((tmp_path / "cache").iterdir())
