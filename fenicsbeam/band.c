@@ -1,6 +1,7 @@
-/* Block LU of a block-banded matrix (fenicsbeam/band.py): A = (L D) U, with D the diagonal
- * blocks of the Schur complements, each factorised with partial pivoting, L and U unit block
- * triangular, no pivoting across blocks (PETSc's block LU's algorithm).
+/* Block LU of a block-banded matrix (fenicsbeam/band.py): A = (L + D)(I + W), with D the
+ * diagonal blocks of the Schur complements, each factorised with partial pivoting, L strictly
+ * block lower and W strictly block upper triangular, no pivoting across blocks (the
+ * elimination of PETSc's block LU).
  *
  * Band storage: block row i holds the blocks of columns i - w ... i + w, each bs x bs row
  * major, at F + (i (2w + 1) + (j - i + w)) bs^2. The block size is a compile-time constant,

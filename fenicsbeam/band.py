@@ -138,14 +138,14 @@ class BandLU:
         """Nothing is compiled or allocated until the first set-up."""
         self.folder = folder
         self._lib: ctypes.CDLL | None = None
-        self._pattern: tuple[int, float] | None = None
+        self._pattern: tuple[float, ...] | None = None
         self._fallback: PETSc.PC | None = None
         self._failed = False
 
     def setUp(self, pc: PETSc.PC) -> None:  # noqa: N802  (petsc4py's name)
         """Factorise the operator (its pattern is read at the first call, and when it changes)."""
         A, _ = pc.getOperators()
-        key = (A.handle, A.getInfo()["nz_allocated"])
+        key = (A.handle, *A.getSize(), A.getBlockSize(), A.getInfo()["nz_allocated"])
         if key != self._pattern:
             self._read_pattern(pc, A)
             self._pattern = key
@@ -179,7 +179,7 @@ class BandLU:
             return
         self._fallback = None
         if self.folder is None:
-            from fenicsbeam.solver import cache_dir  # (the solver imports this module's users)
+            from fenicsbeam.solver import cache_dir  # (here: the solver imports this module)
 
             self.folder = cache_dir()
         self._lib = library(self.folder, self.bs)
