@@ -32,7 +32,7 @@ from fenicsbeam.arclength import ArcLength
 from fenicsbeam.assembly import Callbacks, create_matrix
 from fenicsbeam.joints import KINDS
 from fenicsbeam.problem import BeamProblem
-from fenicsbeam.scene import Scene
+from fenicsbeam.scene import Scene, SceneError
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
 __all__ = ["LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "set_up", "solve"]
@@ -147,7 +147,7 @@ class Solver:
         maps = problem.entity_maps
         comm = problem.beam_mesh.comm
         unknowns: Any = problem.unknowns
-        self.linear_solver = self._linear_solver(problem)  # (its ValueError: before compiling)
+        self.linear_solver = self._linear_solver(problem)  # (its SceneError: before compiling)
         # a single block: plain forms, block-sparse (node blocks)
         kind: str | None = "baij" if len(unknowns) == 1 else "mpi"
         if kind == "baij":
@@ -412,9 +412,10 @@ class Solver:
             nodes = sum(b.elements for b in scene.beams) + len(scene.beams)
             return "band" if scene.solver.degree == 1 and nodes >= band.BAND_NODES else "petsc"
         if choice in ("band", "petsc") and not serial:
-            raise ValueError(
-                f"[solver] linear_solver = {choice!r} is serial: use 'mumps' or 'auto' on "
-                f"{problem.beam_mesh.comm.size} MPI processes"
+            where = problem.scene.locate("solver", "linear_solver")
+            raise SceneError(
+                f"{where}: [solver]: 'linear_solver' {choice!r} is serial: use 'auto' or "
+                f"'mumps' on {problem.beam_mesh.comm.size} MPI processes"
             )
         return choice
 

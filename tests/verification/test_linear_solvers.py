@@ -11,6 +11,7 @@ from cases import bend45
 
 from fenicsbeam.band import BAND_NODES, BandLU
 from fenicsbeam.problem import BeamProblem
+from fenicsbeam.scene import SceneError
 from fenicsbeam.solver import Solver, solve
 
 serial = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the block LUs are serial")
@@ -88,11 +89,11 @@ def test_a_zero_pivot_of_the_band_switches_to_mumps(monkeypatch):
 @pytest.mark.mpi
 @pytest.mark.parametrize("name", ["band", "petsc"])
 def test_the_block_lus_are_serial(name):
-    """On more than one process a block LU is a ValueError naming the key, before compiling."""
+    """On more than one process a block LU is a SceneError naming the key, before compiling."""
     scene = with_solver(bend45(P=600.0, elements=8), name)
     problem = BeamProblem(scene)
     if MPI.COMM_WORLD.size == 1:
         assert Solver(problem).linear_solver == name
         return
-    with pytest.raises(ValueError, match=rf"\[solver\] linear_solver = '{name}' is serial"):
+    with pytest.raises(SceneError, match=rf"\[solver\]: 'linear_solver' '{name}' is serial"):
         Solver(problem)
