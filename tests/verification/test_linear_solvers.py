@@ -85,7 +85,6 @@ def test_a_zero_pivot_of_the_band_switches_to_mumps(monkeypatch):
     assert np.linalg.norm(tip - reference.end_state("bend", "end")[0]) < 1e-9
 
 
-
 @pytest.mark.mpi
 @pytest.mark.parametrize("name", ["band", "petsc"])
 def test_the_block_lus_are_serial(name):
