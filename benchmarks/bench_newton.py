@@ -7,8 +7,8 @@ LUs), for the band's block LU (``fenicsbeam/band.py``) with the "mip" and the ex
 PETSc's block LU (both on BAIJ) and MUMPS (best of 9 repetitions, warm JIT cache).
 """
 
+import argparse
 import math
-import sys
 import time
 
 from mpi4py import MPI
@@ -77,10 +77,8 @@ def main(sizes: list[int], degree: int = 1) -> None:
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    p = 1
-    if "--degree" in args:
-        i = args.index("--degree")
-        p = int(args[i + 1])
-        del args[i : i + 2]
-    main([int(a) for a in args] or [1000, 10000], p)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("elements", nargs="*", type=int, default=[1000, 10000])
+    parser.add_argument("--degree", type=int, default=1, choices=(1, 2, 3))
+    args = parser.parse_args()
+    main(args.elements, args.degree)
