@@ -119,10 +119,13 @@ int64_t band_factor(int64_t n, int64_t w, const int32_t *restrict ia, const int3
   for (int64_t k = 0; k < n; ++k)
   {
     double *row = F + k * width * b2;
-    memset(row, 0, (size_t)(width * b2) * sizeof(double));
     double finite[BS] = {0.0}; /* sums of 0 v: 0, or NaN for an infinite or NaN entry */
+    int64_t next = k - w; /* the first block of the row not yet written */
     for (int32_t e = ia[k]; e < ia[k + 1]; ++e)
     {
+      if (ja[e] > next)
+        memset(row + (next - k + w) * b2, 0, (size_t)((ja[e] - next) * b2) * sizeof(double));
+      next = ja[e] + 1;
       double *restrict blk = row + (ja[e] - k + w) * b2;
       const double *restrict src = a + (int64_t)e * b2;
       for (int c = 0; c < BS; ++c)
@@ -132,6 +135,8 @@ int64_t band_factor(int64_t n, int64_t w, const int32_t *restrict ia, const int3
           finite[r] += 0.0 * src[c * BS + r];
         }
     }
+    if (k + w + 1 > next)
+      memset(row + (next - k + w) * b2, 0, (size_t)((k + w + 1 - next) * b2) * sizeof(double));
     for (int r = 0; r < BS; ++r)
       if (finite[r] != 0.0)
         return k * BS + 1;

@@ -35,7 +35,10 @@ from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import Scene, SceneError
 from fenicsbeam.stability import Inertia, active_constraints, free_motions, stability_events
 
-__all__ = ["LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "set_up", "solve"]
+__all__ = [
+    "LoadStep", "SolveReport", "Solver", "discretise", "jit_options", "set_up", "solve",
+    "vector_flags",
+]  # fmt: skip
 
 _counter = itertools.count()
 
@@ -51,6 +54,26 @@ def cache_dir() -> Path:
     return base / "fenicsbeam"
 
 
+
+def vector_flags(cpuinfo: Path = Path("/proc/cpuinfo")) -> list[str]:
+    """``-mavx2 -mfma`` where the processor has both (its flags in ``cpuinfo``), else none.
+
+    An x86-64 processor without them (or another processor, or a system without
+    ``/proc/cpuinfo``) gets the compiler's default instruction set. The flags are part of
+    the JIT cache's keys: a cache shared by machines with and without them keeps a module of
+    each.
+    """
+    try:
+        text = cpuinfo.read_text(errors="replace")
+    except OSError:
+        return []
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "flags":
+            return ["-mavx2", "-mfma"] if {"avx2", "fma"} <= set(value.split()) else []
+    return []
+
+
 #: C flags of the form kernels. Reassociation (``-funsafe-math-optimizations``, which keeps
 #: NaN and infinity semantics) lets GCC share and vectorise the long sums of products of the
 #: Jacobian: the 3D beam's kernel runs 2x faster; results change at round-off level only.
@@ -59,9 +82,11 @@ def cache_dir() -> Path:
 #: One region for the register allocator and no guessed branch probabilities take another
 #: 8-11 % off the C compiler's time on the large kernels of chains, at the same kernel
 #: speed (``benchmarks/bench_cold.py``, ``bench_scenes.py``, ``bench_newton.py``).
+#: AVX2 and fused multiply-adds where the processor has them (:func:`vector_flags`) take
+#: 8-10 % off the 3D beam's Newton matrix and 15 % off its residual.
 KERNEL_FLAGS = [
     "-O1", "-g0", "-funsafe-math-optimizations", "-fno-math-errno", "-fira-region=one",
-    "-fno-guess-branch-probability",
+    "-fno-guess-branch-probability", *vector_flags(),
 ]  # fmt: skip
 
 #: The largest turn of a node in one Newton step where the loads swing a spring far (rad):

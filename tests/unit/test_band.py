@@ -94,6 +94,32 @@ def test_a_new_matrix_of_the_same_pattern_is_factorised_again(folder):
     assert np.abs(x.array - np.linalg.solve(2 * A, np.ones(240))).max() < 1e-13
 
 
+@pytest.mark.parametrize("bs", [3, 8])
+def test_blocks_missing_from_the_band_are_zeros(folder, bs):
+    """Blocks of the band that the matrix does not store (first, middle and last of a row)
+    are zeros of the factor, whatever its storage held before."""
+    n, width = 30, 3
+    A = banded(n, bs, width, seed=7)
+    for i in range(n):
+        for j in (i - 3, i - 1, i + 2):  # the band's holes: its outer block, inner ones
+            if 0 <= j < n and (i + j) % 2 == 0:
+                A[i * bs : (i + 1) * bs, j * bs : (j + 1) * bs] = 0.0
+    M = baij(A, bs)
+    ksp = solver(M, folder)
+    ksp.setUp()
+    context = ksp.getPC().getPythonContext()
+    full = n * (2 * width + 1) - width * (width + 1)  # the band's blocks
+    assert context.width == width and len(context.ja) < full - n // 2
+    context.F[:] = np.nan  # the factor's storage as a failed factorisation would leave it
+    M.assemble()
+    ksp.setOperators(M)  # (the same pattern: factorised again in the same storage)
+    b = np.random.default_rng(2).uniform(-1, 1, n * bs)
+    x = M.createVecRight()
+    ksp.solve(PETSc.Vec().createWithArray(b), x)
+    expected = np.linalg.solve(A, b)
+    assert np.abs(x.array - expected).max() < 1e-13 * np.abs(expected).max()
+
+
 def test_a_zero_pivot_fails_the_factorisation(folder):
     """A singular diagonal block (a node with no stiffness): PETSc's zero-pivot reason."""
     A = banded(20, 8, 1)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fenicsbeam.scene import parse_scene
-from fenicsbeam.solver import solve
+from fenicsbeam.solver import KERNEL_FLAGS, solve, vector_flags
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="one JIT cache per test")
 
@@ -251,3 +251,29 @@ def test_a_forked_generation_that_hangs_is_stopped_and_done_here(tmp_path, monke
     assert len(modules) >= 3 and sorted(generated) == sorted(modules)
     assert len(killed) == len(modules) and all(sig == signal.SIGKILL for _, sig in killed)
     assert not list(tmp_path.rglob("*.c.failed"))
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [
+        ("fpu sse2 avx avx2 fma bmi2", ["-mavx2", "-mfma"]),
+        ("fpu sse2 avx fma", []),  # (AMD's Piledriver: FMA without AVX2)
+        ("fpu sse2 avx avx2", []),
+        ("fpu sse2 avx512f", []),
+    ],
+)
+def test_the_kernels_vector_flags_are_the_processors(tmp_path, flags, expected):
+    """AVX2 and FMA for the kernels only where ``/proc/cpuinfo`` lists both."""
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text(f"processor\t: 0\nmodel name\t: a CPU\nflags\t\t: {flags}\n\n")
+    assert vector_flags(cpuinfo) == expected
+    assert vector_flags(tmp_path / "missing") == []
+    cpuinfo.write_text("processor\t: 0\nfeatures\t: fp asimd\n")  # (aarch64's)
+    assert vector_flags(cpuinfo) == []
+
+
+def test_the_kernels_are_compiled_with_this_processors_vector_flags():
+    """The kernels' flags end with this machine's vector flags, and have no other ``-m``."""
+    base = len(KERNEL_FLAGS) - len(vector_flags())
+    assert KERNEL_FLAGS[base:] == vector_flags()
+    assert not any(flag.startswith("-m") for flag in KERNEL_FLAGS[:base])
