@@ -19,7 +19,8 @@ blocks, row by row in the band:
 in C code whose block size is a constant (``band.c``, compiled once per block size into the
 JIT cache and loaded with :mod:`ctypes`): each diagonal block is factorised, not inverted,
 and the loops over a block's rows unroll and vectorise. The matrix is read in place from
-PETSc's BAIJ arrays. On 10 000 P1 elements it takes 9 ms.
+PETSc's BAIJ arrays, and each block of the factor is written once. On 10 000 P1 elements
+it takes 8 ms.
 
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
 for P1 beams of at least :data:`BAND_NODES` nodes), which recovers what the LU without
@@ -59,7 +60,7 @@ MAX_BLOCK = 8
 
 #: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
 #: the band's LU: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
-#: elements and faster from 300 on (0.27 against 0.35 ms at 300, 8.9 against 15.3 ms at
+#: elements and faster from 300 on (0.24 against 0.34 ms at 300, 7.9 against 14.7 ms at
 #: 10 000: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
 #: numbering, which it fills) PETSc's sparse block LU is faster (``--degree 2``, ``3``).
 BAND_NODES = 300
