@@ -54,7 +54,6 @@ def cache_dir() -> Path:
     return base / "fenicsbeam"
 
 
-
 def vector_flags(cpuinfo: Path = Path("/proc/cpuinfo")) -> list[str]:
     """``-mavx2 -mfma`` where the processor has both (its flags in ``cpuinfo``), else none.
 
