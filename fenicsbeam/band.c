@@ -5,7 +5,9 @@
  *
  * Band storage: block row i holds the blocks of columns i - w ... i + w, each bs x bs row
  * major, at F + (i (2w + 1) + (j - i + w)) bs^2. The block size is a compile-time constant,
- * BLOCK_SIZE (the loops unroll and vectorise): a library per block size.
+ * BLOCK_SIZE (the loops over a block unroll): a library per block size. GCC vectorises the
+ * copies and the rows of each elimination step, not the block products or the triangular
+ * solves (-fopt-info-vec: their blocks share one array).
  *
  * Plain C17, no Python or PETSc headers: loaded with ctypes.
  */

@@ -18,7 +18,8 @@ blocks, row by row in the band:
 
 in C code whose block size is a constant (``band.c``, compiled once per block size into the
 JIT cache and loaded with :mod:`ctypes`): each diagonal block is factorised, not inverted,
-and the loops over a block's rows unroll and vectorise. The matrix is read in place from
+and the loops over a block unroll (GCC vectorises its copies and elimination steps, not the
+block products or the triangular solves). The matrix is read in place from
 PETSc's BAIJ arrays, and each block of the factor is written once. On 10 000 P1 elements
 it takes 8 ms.
 
