@@ -43,6 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from dolfinx import cpp as _cpp
 
+from fenicsbeam.cells import CellAssembly
 from fenicsbeam.geometry import distinct
 
 __all__ = ["Callbacks", "VectorAssembly", "block_lgmaps", "create_matrix"]
@@ -72,6 +73,8 @@ class VectorAssembly:
         """Make the layout (not collective)."""
         dtype: Any = PETSc.ScalarType
         self.parts: list[tuple[Any, slice | None, slice | None, Any]] = []
+        # one form on one process: its cells' C loop where it applies (cells.py)
+        self._cells = None if isinstance(F, Sequence) else CellAssembly.of(F)
         if isinstance(F, Sequence):
             owned, ghosts = blocks
             for f, o, g in zip(F, pairwise(owned), pairwise(ghosts), strict=True):
@@ -82,6 +85,9 @@ class VectorAssembly:
 
     def __call__(self, b: PETSc.Vec) -> None:
         """``b`` = the forms' vector (owned and ghost entries, not yet accumulated)."""
+        if self._cells is not None:
+            self._cells.vector(b)
+            return
         with b.localForm() as local:
             values = local.array_w
             values[:] = 0.0
@@ -151,6 +157,8 @@ class Callbacks:
         else:  # the space of the one form's rows and columns, if the same
             rows, cols = J.function_spaces
             self._square = rows if rows is cols else None
+        # one form on one process: its cells' C loop where it applies (cells.py)
+        self._cells = None if self._blocked else CellAssembly.of(J)
         # the residual's assembly, and per block (one for one form) its unknown's values and
         # where its owned and ghost entries lie in a vector's local form (None: all of it)
         self._assemble_residual = VectorAssembly(F, blocks)
@@ -268,6 +276,8 @@ class Callbacks:
         if self._before_matrix is not None:
             self._before_matrix()
         self._conditions()
+        if self._cells is not None and self._cells.matrix(A, self.bcs):
+            return
         bcs = self._cpp_bcs
         A.zeroEntries()
         if not self._blocked:

@@ -36,12 +36,6 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shlex
-import subprocess
-import sysconfig
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +43,8 @@ from petsc4py import PETSc
 
 import numpy as np
 import numpy.typing as npt
+
+from fenicsbeam import clib
 
 __all__ = ["BAND_NODES", "MAX_BLOCK", "MAX_WIDTH", "BandLU", "bandwidth", "library"]
 
@@ -67,7 +63,6 @@ MAX_BLOCK = 8
 BAND_NODES = 300
 
 _SOURCE = Path(__file__).with_name("band.c")
-_FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")
 _INT64, _PTR = ctypes.c_int64, ctypes.c_void_p
 _ZERO_PIVOT: Any = PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT
 
@@ -76,47 +71,17 @@ _ZERO_PIVOT: Any = PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT
 def library(folder: Path, bs: int) -> ctypes.CDLL:
     """The compiled ``band.c`` of block size ``bs`` in ``folder`` (compiled there first if not).
 
-    The library's name holds the block size and a hash of the source, the compiler and its
-    flags. It is compiled to a temporary name and renamed, so that processes compiling at
-    once (``pytest`` workers, several runs) never load a half-written file. One block size
-    compiles in about 0.6 s.
+    One library per block size (:func:`fenicsbeam.clib.build`), in about 0.6 s.
     """
     if not 1 <= bs <= MAX_BLOCK:
         raise ValueError(f"the band's LU takes blocks of 1 to {MAX_BLOCK} rows, not {bs}")
-    source = _SOURCE.read_bytes()
-    compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
-    digest = hashlib.sha256(source + repr((compiler, _FLAGS)).encode()).hexdigest()[:16]
-    target = folder / f"libfenicsbeam_band{bs}_{digest}.so"
-    if not target.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
-            built = Path(tmp) / target.name
-            command = [*compiler, *_FLAGS, f"-DBLOCK_SIZE={bs}", str(_SOURCE), "-o", str(built)]
-            done = subprocess.run([*command, "-lm"], capture_output=True, text=True)
-            if done.returncode != 0:
-                raise RuntimeError(f"{shlex.join(command)} failed:\n{done.stderr}")
-            os.replace(built, target)
+    target = clib.build(_SOURCE, folder, f"fenicsbeam_band{bs}", [f"BLOCK_SIZE={bs}"])
     lib = ctypes.CDLL(str(target))
     lib.band_factor.restype = _INT64
     lib.band_factor.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR, _PTR]
     lib.band_solve.restype = None
     lib.band_solve.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR]
     return lib
-
-
-@functools.cache
-def _petsc() -> ctypes.CDLL:
-    """PETSc's library, through petsc4py's extension module (which links it).
-
-    Its functions are called with ``c_void_p`` handles and ``byref`` pointers: a call costs
-    far less than petsc4py's ``getArray`` and numpy's ``ctypes.data``.
-    """
-    return ctypes.CDLL(PETSc.__file__)
-
-
-def _check(error: int, name: str) -> None:
-    if error:
-        raise RuntimeError(f"PETSc's {name} failed (error {error})")
 
 
 def bandwidth(ia: npt.NDArray[np.integer], ja: npt.NDArray[np.integer]) -> int:
@@ -156,14 +121,14 @@ class BandLU:
             self._fallback.setUp()
             return
         assert self._lib is not None
-        petsc, mat, values = _petsc(), ctypes.c_void_p(A.handle), ctypes.byref(self._values)
-        _check(petsc.MatSeqBAIJGetArray(mat, values), "MatSeqBAIJGetArray")
+        petsc, mat, values = clib.petsc(), ctypes.c_void_p(A.handle), ctypes.byref(self._values)
+        clib.check(petsc.MatSeqBAIJGetArray(mat, values), "MatSeqBAIJGetArray")
         try:
             zero = self._lib.band_factor(
                 self.n, self.width, *self._pattern_arrays, self._values, *self._factor_arrays
             )
         finally:
-            _check(petsc.MatSeqBAIJRestoreArray(mat, values), "MatSeqBAIJRestoreArray")
+            clib.check(petsc.MatSeqBAIJRestoreArray(mat, values), "MatSeqBAIJRestoreArray")
         self._failed = zero != 0
         if self._failed:
             pc.setFailedReason(_ZERO_PIVOT)
@@ -203,13 +168,13 @@ class BandLU:
         if self._failed:  # (PETSc's PCApply of a failed factorisation)
             y.set(np.inf)
             return
-        petsc, b, out = _petsc(), self._b, self._x
+        petsc, b, out = clib.petsc(), self._b, self._x
         vx, vy = ctypes.c_void_p(x.handle), ctypes.c_void_p(y.handle)
-        _check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
-        _check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
+        clib.check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
+        clib.check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
         self._lib.band_solve(self.n, self.width, *self._factor_arrays, b, out)
-        _check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
-        _check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
+        clib.check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
+        clib.check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
     def view(self, pc: PETSc.PC, viewer: PETSc.Viewer) -> None:
         """What ``-ksp_view`` prints of it."""

@@ -1,0 +1,69 @@
+"""fenicsbeam's own C libraries (``band.c``, ``cells.c``): compiled once into a folder, loaded.
+
+Plain C17 with no Python or PETSc headers, loaded with :mod:`ctypes`; PETSc's functions are
+called through petsc4py's extension module (:func:`petsc`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shlex
+import subprocess
+import sysconfig
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+from petsc4py import PETSc
+
+__all__ = ["FLAGS", "build", "check", "petsc"]
+
+#: The C compiler's flags (with the source's own ``-D`` definitions).
+FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")
+
+
+def build(source: Path, folder: Path, name: str, defines: Sequence[str] = ()) -> Path:
+    """The shared library of ``source`` in ``folder``, compiled there first if it is not.
+
+    Its file is ``lib{name}_{hash}.so``, the hash of the source, the compiler and its flags;
+    ``defines`` are ``-D`` definitions (``name`` must tell them apart). It is compiled to a
+    temporary name and renamed, so that processes compiling at once (``pytest`` workers,
+    several runs) never load a half-written file.
+
+    Raises:
+        RuntimeError: the compiler failed (with its command and its message).
+    """
+    code = source.read_bytes()
+    compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
+    digest = hashlib.sha256(code + repr((compiler, FLAGS)).encode()).hexdigest()[:16]
+    target = folder / f"lib{name}_{digest}.so"
+    if not target.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            built = Path(tmp) / target.name
+            flags = [f"-D{d}" for d in defines]
+            command = [*compiler, *FLAGS, *flags, str(source), "-o", str(built)]
+            done = subprocess.run([*command, "-lm"], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"{shlex.join(command)} failed:\n{done.stderr}")
+            os.replace(built, target)
+    return target
+
+
+@functools.cache
+def petsc() -> ctypes.CDLL:
+    """PETSc's library, through petsc4py's extension module (which links it).
+
+    Its functions are called with ``c_void_p`` handles and ``byref`` pointers: a call costs
+    far less than petsc4py's ``getArray`` and numpy's ``ctypes.data``.
+    """
+    return ctypes.CDLL(PETSc.__file__)
+
+
+def check(error: int, name: str) -> None:
+    """Raise if a PETSc function returned an error code."""
+    if error:
+        raise RuntimeError(f"PETSc's {name} failed (error {error})")
