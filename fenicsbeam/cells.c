@@ -42,6 +42,31 @@ typedef struct
   double *w, *coordinates, *element; /* scratch: one entity's */
 } fb_form;
 
+/* w[i bs + b] = v[dofs[i] bs + b] for the n dofs, the block size a constant where it is one
+ * of the usual ones (the copies unroll). */
+#define COPY(BSV)                                                                            \
+  for (int32_t i = 0; i < n; ++i)                                                            \
+    for (int32_t b = 0; b < (BSV); ++b)                                                      \
+      w[i * (BSV) + b] = v[(int64_t)dofs[i] * (BSV) + b];
+
+static void copy(double *restrict w, const double *restrict v, const int32_t *restrict dofs,
+                 int32_t n, int32_t bs)
+{
+  switch (bs)
+  {
+  case 1:
+    COPY(1) break;
+  case 3:
+    COPY(3) break;
+  case 4:
+    COPY(4) break;
+  case 8:
+    COPY(8) break;
+  default:
+    COPY(bs)
+  }
+}
+
 /* The coefficients (those ``active`` marks) and coordinates of ``cell``, into the scratch. */
 static void gather(const fb_form *f, const int8_t *restrict active, int32_t cell)
 {
@@ -50,13 +75,7 @@ static void gather(const fb_form *f, const int8_t *restrict active, int32_t cell
   {
     const int32_t n = f->num_dofs[k], bs = f->bs[k];
     if (active[k])
-    {
-      const int32_t *restrict dofs = f->dofs[k] + (int64_t)cell * n;
-      const double *restrict v = f->values[k];
-      for (int32_t i = 0; i < n; ++i)
-        for (int32_t b = 0; b < bs; ++b)
-          w[i * bs + b] = v[(int64_t)dofs[i] * bs + b];
-    }
+      copy(w, f->values[k], f->dofs[k] + (int64_t)cell * n, n, bs);
     w += n * bs;
   }
   const int32_t *restrict nodes = f->x_dofs + (int64_t)cell * f->x_num_dofs;
