@@ -1,7 +1,7 @@
 r"""The residual and Newton-matrix callbacks of the SNES (PETSc only).
 
 They assemble what DOLFINx's ``assemble_residual`` and ``assemble_jacobian``
-(``dolfinx.fem.petsc``) assemble, for one form or a block of forms (``kind="mpi"``), with two
+(``dolfinx.fem.petsc``) assemble, for one form or a block of forms (``kind="mpi"``), with
 differences that matter on the small and medium problems, where those callbacks' Python is
 most of a Newton iteration:
 
@@ -17,11 +17,19 @@ most of a Newton iteration:
   conditions' rows set by one numpy operation, on a layout of the blocks made once, where
   DOLFINx's Python wrappers dispatch, pack and slice by block, and set each condition by a
   call, at every call (the report's chain: its solve 87 -> 75 ms, Lee's frame's 518 -> 451
-  ms, ``benchmarks/bench_scenes.py``).
+  ms, ``benchmarks/bench_scenes.py``);
+* a single form of at least :data:`fenicsbeam.cells.MIN_CELLS` cells on one process (a
+  beam, or beams that share no joint, serially) is assembled by the cells' C loop of
+  :mod:`fenicsbeam.cells` where it applies, without
+  DOLFINx's packing of every coefficient, the matrix's zeroing and PETSc's
+  ``MatSetValuesBlocked`` (the 10 000-element beam's Newton matrix: 20.7 -> 14.3 ms, its
+  residual 3.5 -> 2.5 ms, ``benchmarks/bench_newton.py``); the matrix's first assembly, which
+  makes its pattern, is DOLFINx's.
 
-The vectors and matrices are those of DOLFINx to the last bit (``tests/unit/test_assembly.py``).
-On the report's two-beam chain (54 unknowns, 9 blocks) a residual takes 0.11 ms instead of
-0.30 ms and a Newton matrix 0.27 ms instead of 0.45 ms.
+The vectors and matrices are those of DOLFINx to the last bit
+(``tests/unit/test_assembly.py``, ``tests/unit/test_cells.py``). On the report's two-beam
+chain (54 unknowns, 9 blocks) a residual takes 0.11 ms instead of 0.30 ms and a Newton
+matrix 0.27 ms instead of 0.45 ms.
 
 :func:`create_matrix` makes the block matrix those callbacks fill, with the nonzeros the
 forms' integrals touch and no more: DOLFINx 0.11's pattern of the joints' facet integrals

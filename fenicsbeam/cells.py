@@ -40,7 +40,13 @@ from dolfinx.fem import IntegralType
 
 from fenicsbeam import clib
 
-__all__ = ["CellAssembly"]
+__all__ = ["MIN_CELLS", "CellAssembly"]
+
+#: The fewest cells of a form that the loop assembles: its set-up (0.4 ms per form) pays
+#: for itself in about ten Newton iterations at 300 cells (0.3 ms saved per iteration at
+#: 1000, the matrix's and the residual's: ``benchmarks/bench_newton.py``); smaller forms
+#: are DOLFINx's.
+MIN_CELLS = 300
 
 _SOURCE = Path(__file__).with_name("cells.c")
 _PTR, _I8, _I32, _I64 = ctypes.c_void_p, ctypes.c_int8, ctypes.c_int32, ctypes.c_int64
@@ -98,7 +104,8 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
 
 
 def _address(array: npt.NDArray[Any]) -> int:
-    return array.ctypes.data
+    """Where ``array``'s data lie (numpy's ``ctypes.data``, several times faster)."""
+    return int(array.__array_interface__["data"][0])
 
 
 def _kernels(form: dolfinx.fem.Form) -> list[tuple[Any, int, int, npt.NDArray[np.int8]]] | None:
@@ -200,16 +207,21 @@ class CellAssembly:
         self._pointer = ctypes.c_void_p()
 
     @classmethod
-    def of(cls, form: Any, folder: Path | None = None) -> CellAssembly | None:
+    def of(
+        cls, form: Any, folder: Path | None = None, min_cells: int = MIN_CELLS
+    ) -> CellAssembly | None:
         """The assembly of ``form``, or ``None`` where it does not apply (see the module).
 
         ``folder``: where the compiled ``cells.c`` is kept (default: the JIT cache,
-        :func:`fenicsbeam.solver.cache_dir`).
+        :func:`fenicsbeam.solver.cache_dir`); ``min_cells``: ``None`` for a mesh of fewer
+        cells.
         """
         if not isinstance(form, dolfinx.fem.Form):
             return None
         a = form._cpp_object
         if a.mesh.comm.size > 1 or a.rank not in (1, 2) or not a.integral_types:
+            return None
+        if a.mesh.topology.index_map(a.mesh.topology.dim).size_local < min_cells:
             return None
         if not a.integral_types <= set(_STRIDES) or len(a.mesh.geometry.dofmaps) != 1:
             return None

@@ -10,7 +10,7 @@ import pytest
 import ufl
 from dolfinx import cpp as _cpp
 
-from fenicsbeam.cells import CellAssembly
+from fenicsbeam.cells import MIN_CELLS, CellAssembly
 from fenicsbeam.solver import jit_options
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="the cells' loop is serial")
@@ -79,7 +79,7 @@ def test_the_vector_is_dolfinx_s(setting):
     """Two cell integrals and an end's, a DG0, a P1 and a P2 coefficient, a constant; every
     entry overwritten (NaN before)."""
     F, _ = setting["forms"]
-    loop = CellAssembly.of(F)
+    loop = CellAssembly.of(F, min_cells=1)
     assert loop is not None and len(loop._integrals) == 3
     theirs = dolfinx.fem.petsc.assemble_vector(F)
     assert np.abs(theirs.array).min() < np.abs(theirs.array).max()
@@ -98,7 +98,7 @@ def test_the_matrix_is_dolfinx_s(setting):
     (NaN before), the first contribution to a block written, the others added."""
     _, J = setting["forms"]
     bcs = setting["bcs"]
-    loop = CellAssembly.of(J)
+    loop = CellAssembly.of(J, min_cells=1)
     theirs = _dolfinx_matrix(J, bcs)
     A = _dolfinx_matrix(J, [])
     _garbage(A)
@@ -121,21 +121,22 @@ def test_blocks_no_integral_touches_are_zeros(setting):
     full = dolfinx.fem.form(ufl.inner(du, v) * dx, jit_options=jit_options())
     A = _dolfinx_matrix(full, [])
     _garbage(A)
-    assert CellAssembly.of(a).matrix(A, [])
+    assert CellAssembly.of(a, min_cells=1).matrix(A, [])
     theirs = _dolfinx_matrix(a, [], A.duplicate(copy=True))
     assert _same(A, theirs)
     assert np.count_nonzero(A.getValuesCSR()[2] == 0) > 0
 
 
 def test_the_newton_matrix_of_a_beam_is_dolfinx_s():
-    """The 3D "mip" Newton matrix and residual of a clamped beam at a state off the reference."""
+    """The 3D "mip" Newton matrix and residual of a clamped beam at a state off the reference
+    (of ``MIN_CELLS`` elements: the loop's smallest)."""
     from fenicsbeam.problem import BeamProblem
     from fenicsbeam.scene import Beam, Load, Scene, Section, Support
     from fenicsbeam.solver import Solver
 
     section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=2.0)
     scene = Scene(
-        beams=(Beam("b", 12, (0.0, 0, 0), section, end=(1.0, 0.2, 0)),),
+        beams=(Beam("b", MIN_CELLS, (0.0, 0, 0), section, end=(1.0, 0.2, 0)),),
         supports=(Support("b", "start", "clamp"),),
         loads=(Load("b", "end", force=(0, 2.0, 0.3), moment=(0.1, 0, 0)),),
     )
@@ -169,13 +170,15 @@ def test_what_it_does_not_take(setting):
     V, u = setting["V"], setting["u"]
     v = ufl.TestFunction(V)
     jumps = dolfinx.fem.form(ufl.dot(ufl.jump(u), ufl.avg(v)) * ufl.dS, jit_options=jit_options())
-    assert CellAssembly.of(jumps) is None
+    assert CellAssembly.of(jumps, min_cells=1) is None
     W = dolfinx.fem.functionspace(V.mesh, ("Lagrange", 1, (2,)))
     mixed = dolfinx.fem.form(ufl.inner(ufl.TrialFunction(W), v) * ufl.dx, jit_options=jit_options())
-    assert CellAssembly.of(mixed) is None
+    assert CellAssembly.of(mixed, min_cells=1) is None
     assert CellAssembly.of(None) is None
+    F, _ = setting["forms"]
+    assert CellAssembly.of(F) is None and CellAssembly.of(F, min_cells=7) is not None  # (7 cells)
     _, J = setting["forms"]
-    loop = CellAssembly.of(J)
+    loop = CellAssembly.of(J, min_cells=1)
     aij = dolfinx.fem.petsc.assemble_matrix(J)
     aij.assemble()
     assert not loop.matrix(aij, [])
