@@ -17,7 +17,7 @@
 #include <string.h>
 
 #ifndef BLOCK_SIZE
-#error "compile with -DBLOCK_SIZE=bs (1 to 8)"
+#error "compile with -DBLOCK_SIZE=bs"
 #endif
 #define BS BLOCK_SIZE
 

@@ -111,21 +111,13 @@ def _address(array: npt.NDArray[Any]) -> int:
 def _kernels(form: dolfinx.fem.Form) -> list[tuple[Any, int, int, npt.NDArray[np.int8]]] | None:
     """(type, index, kernel pointer, active coefficients) of each integral; ``None``: unknown.
 
-    From the form's UFCx form, or, for a form joined from pieces (:mod:`fenicsbeam.jit`),
-    from what the join recorded. ``index`` is the integral's position among those of its
+    From the form's UFCx form (a form joined from pieces compiled apart, :mod:`fenicsbeam.jit`,
+    has none: DOLFINx assembles it). ``index`` is the integral's position among those of its
     type (DOLFINx's ``domains``).
     """
     a = form._cpp_object
     n = len(a.coefficients)
-    joined = getattr(form, "_fenicsbeam_integrals", None)
     found = []
-    if joined is not None:
-        for kind, listed in joined.items():
-            for index, (_, pointer, _, at) in enumerate(listed):
-                active = np.zeros(n, np.int8)
-                active[np.asarray(at, dtype=np.intp)] = 1
-                found.append((kind, index, int(pointer), active))
-        return found
     ufcx, module = form.ufcx_form, getattr(form, "module", None)
     if ufcx is None or module is None:
         return None
