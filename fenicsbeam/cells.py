@@ -266,9 +266,10 @@ class CellAssembly:
                 return False
             self._pattern = key
             self._conditions = None
-        if self._conditions != tuple(map(id, bcs)):
+        conditions = tuple(map(id, bcs))
+        if conditions != self._conditions:
             self._mark(bcs)
-            self._conditions = tuple(map(id, bcs))
+            self._conditions = conditions
         self._update_constants()
         petsc, mat, values = clib.petsc(), ctypes.c_void_p(A.handle), self._pointer
         clib.check(petsc.MatSeqBAIJGetArray(mat, ctypes.byref(values)), "MatSeqBAIJGetArray")
