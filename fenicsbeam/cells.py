@@ -17,6 +17,14 @@ DOLFINx applies them: their rows and columns left out of every element matrix, a
 diagonal. The vectors and matrices are DOLFINx's to the last bit
 (``tests/unit/test_cells.py``).
 
+An integral of at least :data:`THREAD_CELLS` entities per thread is shared between
+threads (:func:`thread_count`; POSIX threads made at each call), each over a contiguous range of
+its entities. A thread adds to the blocks that no other range touches; the blocks that two
+ranges touch (on a beam, the node between two ranges) are added to after the threads end,
+on one thread, by the entities that touch them in their order. Each block thus receives
+its contributions in the order of one loop, and the vectors and matrices are the same to
+the last bit on any number of threads (tested with 1, 2 and 3).
+
 It takes a form of cell and exterior facet integrals (a beam's ends) on one process, whose
 spaces' elements need no dof transformations (Lagrange and DG on intervals), and a matrix
 of type ``seqbaij`` of the arguments' block size; :meth:`CellAssembly.of` returns ``None``
@@ -27,9 +35,11 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import os
 from pathlib import Path
 from typing import Any
 
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
@@ -40,13 +50,20 @@ from dolfinx.fem import IntegralType
 
 from fenicsbeam import clib
 
-__all__ = ["MIN_CELLS", "CellAssembly"]
+__all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly", "thread_count"]
 
 #: The fewest cells of a form that the loop assembles: its set-up (0.4 ms per form) pays
 #: for itself in about ten Newton iterations at 300 cells (0.3 ms saved per iteration at
 #: 1000, the matrix's and the residual's: ``benchmarks/bench_newton.py``); smaller forms
 #: are DOLFINx's.
 MIN_CELLS = 300
+
+#: The fewest entities per thread of an integral that is shared between threads, by the
+#: form's rank: a thread costs about 30 us to make and join. On P1 beams in 3D, with 2
+#: threads, the vector's loop took 0.103 instead of 0.086 ms at 300 cells, 0.139 instead of
+#: 0.160 at 600; the "mip" matrix's 0.295 instead of 0.438 at 300 (the README's "Threads in
+#: the cells' loop").
+THREAD_CELLS = {1: 300, 2: 100}
 
 _SOURCE = Path(__file__).with_name("cells.c")
 _PTR, _I8, _I32, _I64 = ctypes.c_void_p, ctypes.c_int8, ctypes.c_int32, ctypes.c_int64
@@ -72,6 +89,9 @@ class _Form(ctypes.Structure):
         ("w", _PTR),
         ("coordinates", _PTR),
         ("element", _PTR),
+        ("w_size", _I64),
+        ("coordinates_size", _I64),
+        ("element_size", _I64),
     ]
 
 
@@ -86,6 +106,11 @@ class _Integral(ctypes.Structure):
         ("stride", _I32),
         ("at", _PTR),
         ("first", _PTR),
+        ("threads", _I32),
+        ("vector_shared", _PTR),
+        ("matrix_shared", _PTR),
+        ("num_boundary", _I64),
+        ("boundary", _PTR),
     ]
 
 
@@ -101,6 +126,46 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
     lib.fb_vector.argtypes = [_PTR, _I32, _PTR, _I64, _PTR]
     lib.fb_matrix.argtypes = [_PTR, _I32, _PTR, _PTR, _I64, _PTR, _I64, _PTR, _PTR]
     return lib
+
+
+def thread_count() -> int:
+    """How many threads an integral of many entities is shared between (1: none).
+
+    ``$FENICSBEAM_THREADS`` (a whole number from 1), or, without it, the cores this process
+    may run on (``os.sched_getaffinity``, else ``os.cpu_count()``) shared among MPI's
+    processes: all of them for one process, one each for ``mpiexec -n 2`` on 2 cores.
+    """
+    value = os.environ.get("FENICSBEAM_THREADS")
+    if value is None:
+        affinity = getattr(os, "sched_getaffinity", None)
+        cores = len(affinity(0)) if affinity is not None else os.cpu_count() or 1
+        return max(1, cores // MPI.COMM_WORLD.size)
+    try:
+        count = int(value)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise ValueError(
+            f"FENICSBEAM_THREADS must be a whole number of threads from 1, not {value!r}"
+        )
+    return count
+
+
+def _shared(blocks: npt.NDArray[np.int64], threads: int) -> npt.NDArray[np.uint8]:
+    """Whether the ranges of more than one of ``threads`` threads touch each block.
+
+    ``blocks``: the blocks' ids, entity by entity; ``cells.c``'s ranges: entities t n / T to
+    (t + 1) n / T on thread t.
+    """
+    n = blocks.shape[0]
+    thread = np.repeat(np.arange(threads), np.diff(np.arange(threads + 1) * n // threads))
+    ids, index = np.unique(blocks.reshape(n, -1), return_inverse=True)
+    index = index.reshape(n, -1)
+    each = np.broadcast_to(thread[:, None], index.shape)
+    low, high = np.full(len(ids), threads), np.full(len(ids), -1)
+    np.minimum.at(low, index, each)
+    np.maximum.at(high, index, each)
+    return (low[index] != high[index]).astype(np.uint8).ravel()
 
 
 def _address(array: npt.NDArray[Any]) -> int:
@@ -140,6 +205,7 @@ class CellAssembly:
         form: the compiled form (rank 1 or 2).
         kernels: its integrals (:func:`_kernels`).
         folder: where the compiled ``cells.c`` is kept.
+        threads: the most threads an integral is shared between.
     """
 
     def __init__(
@@ -147,6 +213,7 @@ class CellAssembly:
         form: dolfinx.fem.Form,
         kernels: list[tuple[Any, int, int, npt.NDArray[np.int8]]],
         folder: Path,
+        threads: int = 1,
     ):
         """Gather the form's arrays and make its integrals' C calls (no assembly)."""
         a = self._a = form._cpp_object
@@ -163,11 +230,12 @@ class CellAssembly:
         self._x = np.ascontiguousarray(geometry.x, dtype=np.float64)
         self._x_dofs = np.ascontiguousarray(geometry.dofmaps[0], dtype=np.int32)
         m = self._arguments.shape[1] * self.bs
-        self._scratch = (
-            np.zeros(max(int(np.dot(num_dofs, bs)), 1)),
-            np.zeros(3 * self._x_dofs.shape[1]),
-            np.zeros(m**a.rank),
-        )
+        # each thread's scratch on cache lines of its own (64 bytes; 8 doubles more apart)
+        sizes = [
+            -(-size // 8) * 8 + 8
+            for size in (max(int(np.dot(num_dofs, bs)), 1), 3 * self._x_dofs.shape[1], m**a.rank)
+        ]
+        self._scratch = tuple(np.zeros(max(threads, 1) * size) for size in sizes)
         self._tables = (
             np.array([_address(v) for v in self._values], np.uintp),
             np.array([_address(d) for d in self._dofs], np.uintp),
@@ -179,7 +247,7 @@ class CellAssembly:
             len(spaces), *(_address(t) for t in self._tables), _address(self._constants),
             _address(self._x), _address(self._x_dofs), self._x_dofs.shape[1],
             _address(self._arguments), self._arguments.shape[1],
-            *(_address(s) for s in self._scratch),
+            *(_address(s) for s in self._scratch), *sizes,
         )  # fmt: skip
         # the integrals in DOLFINx's order (cells, then exterior facets): their data kept here
         self._entities: list[tuple[npt.NDArray[np.int32], int]] = []
@@ -193,20 +261,39 @@ class CellAssembly:
             self._kept += [entities, active]
             g.kernel, g.active, g.n = pointer, _address(active), len(entities) // stride
             g.entities, g.stride = _address(entities), stride
+            g.threads = max(1, min(threads, g.n // THREAD_CELLS[a.rank]))
+            if g.threads > 1:
+                self._share(g, entities[::stride], stride)
         self._size = V.dofmap.index_map.size_local * self.bs  # (one process: no ghosts)
         self._pattern: tuple[Any, ...] | None = None
         self._conditions: tuple[int, ...] | None = None
         self._pointer = ctypes.c_void_p()
 
+    def _share(self, g: _Integral, cells: npt.NDArray[np.int32], stride: int) -> None:
+        """Which of ``g``'s blocks its threads share, and the entities that touch them."""
+        dofs = self._arguments[cells].astype(np.int64)
+        n = int(self._arguments.max()) + 1
+        vector = _shared(dofs, g.threads)
+        matrix = _shared(dofs[:, :, None] * n + dofs[:, None, :], g.threads)
+        boundary = np.flatnonzero(vector.reshape(len(cells), -1).any(axis=1)).astype(np.int64)
+        self._kept += [vector, matrix, boundary]
+        g.vector_shared, g.matrix_shared = _address(vector), _address(matrix)
+        g.num_boundary, g.boundary = len(boundary), _address(boundary)
+
     @classmethod
     def of(
-        cls, form: Any, folder: Path | None = None, min_cells: int = MIN_CELLS
+        cls,
+        form: Any,
+        folder: Path | None = None,
+        min_cells: int = MIN_CELLS,
+        threads: int | None = None,
     ) -> CellAssembly | None:
         """The assembly of ``form``, or ``None`` where it does not apply (see the module).
 
         ``folder``: where the compiled ``cells.c`` is kept (default: the JIT cache,
         :func:`fenicsbeam.solver.cache_dir`); ``min_cells``: ``None`` for a mesh of fewer
-        cells.
+        cells; ``threads``: the most threads an integral is shared between (default:
+        :func:`thread_count`), each with :data:`THREAD_CELLS` of its entities at least.
         """
         if not isinstance(form, dolfinx.fem.Form):
             return None
@@ -229,7 +316,7 @@ class CellAssembly:
             from fenicsbeam.solver import cache_dir  # (here: the solver imports this module)
 
             folder = cache_dir()
-        return cls(form, kernels, folder)
+        return cls(form, kernels, folder, thread_count() if threads is None else threads)
 
     def _update_constants(self) -> None:
         """The constants' values now (a load factor changes between calls)."""

@@ -22,7 +22,7 @@ from petsc4py import PETSc
 __all__ = ["FLAGS", "build", "check", "petsc"]
 
 #: The C compiler's flags (with the source's own ``-D`` definitions).
-FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared")
+FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared", "-pthread")
 
 
 def build(source: Path, folder: Path, name: str, defines: Sequence[str] = ()) -> Path:

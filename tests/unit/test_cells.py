@@ -10,6 +10,7 @@ import pytest
 import ufl
 from dolfinx import cpp as _cpp
 
+from fenicsbeam import cells
 from fenicsbeam.cells import MIN_CELLS, CellAssembly
 from fenicsbeam.solver import jit_options
 
@@ -75,12 +76,23 @@ def _garbage(A: PETSc.Mat) -> None:
     A.assemble()
 
 
-def test_the_vector_is_dolfinx_s(setting):
-    """Two cell integrals and an end's, a DG0, a P1 and a P2 coefficient, a constant; every
-    entry overwritten (NaN before)."""
+def _threaded(form, threads: int, monkeypatch) -> CellAssembly:
+    """The loop of ``form`` with its integrals shared between ``threads`` threads where they
+    have that many entities (one entity per thread at least)."""
+    monkeypatch.setattr(cells, "THREAD_CELLS", {1: 1, 2: 1})
+    loop = CellAssembly.of(form, min_cells=1, threads=threads)
+    assert loop is not None
+    assert [g.threads for g in loop._integrals] == [min(threads, g.n) for g in loop._integrals]
+    return loop
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_vector_is_dolfinx_s(setting, threads, monkeypatch):
+    """Two cell integrals (3 and 4 cells) and an end's, a DG0, a P1 and a P2 coefficient, a
+    constant; every entry overwritten (NaN before). The same on 1, 2 or 3 threads."""
     F, _ = setting["forms"]
-    loop = CellAssembly.of(F, min_cells=1)
-    assert loop is not None and len(loop._integrals) == 3
+    loop = _threaded(F, threads, monkeypatch)
+    assert len(loop._integrals) == 3
     theirs = dolfinx.fem.petsc.assemble_vector(F)
     assert np.abs(theirs.array).min() < np.abs(theirs.array).max()
     ours = theirs.duplicate()
@@ -93,12 +105,14 @@ def test_the_vector_is_dolfinx_s(setting):
     setting["c"].value = 0.7
 
 
-def test_the_matrix_is_dolfinx_s(setting):
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_matrix_is_dolfinx_s(setting, threads, monkeypatch):
     """With a condition: its rows and columns zero, a unit diagonal; every entry overwritten
-    (NaN before), the first contribution to a block written, the others added."""
+    (NaN before), the first contribution to a block written, the others added. The same on
+    1, 2 or 3 threads."""
     _, J = setting["forms"]
     bcs = setting["bcs"]
-    loop = CellAssembly.of(J, min_cells=1)
+    loop = _threaded(J, threads, monkeypatch)
     theirs = _dolfinx_matrix(J, bcs)
     A = _dolfinx_matrix(J, [])
     _garbage(A)
@@ -127,9 +141,12 @@ def test_blocks_no_integral_touches_are_zeros(setting):
     assert np.count_nonzero(A.getValuesCSR()[2] == 0) > 0
 
 
-def test_the_newton_matrix_of_a_beam_is_dolfinx_s():
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_newton_matrix_of_a_beam_is_dolfinx_s(threads, monkeypatch):
     """The 3D "mip" Newton matrix and residual of a clamped beam at a state off the reference
-    (of ``MIN_CELLS`` elements: the loop's smallest)."""
+    (of ``MIN_CELLS`` elements: the loop's smallest), its cells on 1, 2 or 3 threads."""
+    monkeypatch.setenv("FENICSBEAM_THREADS", str(threads))
+    monkeypatch.setattr(cells, "THREAD_CELLS", {1: 100, 2: 100})
     from fenicsbeam.problem import BeamProblem
     from fenicsbeam.scene import Beam, Load, Scene, Section, Support
     from fenicsbeam.solver import Solver
@@ -145,6 +162,8 @@ def test_the_newton_matrix_of_a_beam_is_dolfinx_s():
     problem.set_load_factor(0.8)
     callbacks = solver._callbacks
     assert callbacks._cells is not None and callbacks._assemble_residual._cells is not None
+    for loop in (callbacks._cells, callbacks._assemble_residual._cells):
+        assert loop._integrals[0].threads == threads
     x = solver._nlp.x
     x.array[:] += 0.02 * np.sin(np.arange(x.getLocalSize()))
     A = solver._nlp.A
@@ -186,3 +205,27 @@ def test_what_it_does_not_take(setting):
     assert not loop.matrix(fresh, [])
     packed = _cpp.fem.pack_coefficients(J._cpp_object)
     assert len(packed) == len(loop._integrals)
+
+
+def test_threads(monkeypatch):
+    """``$FENICSBEAM_THREADS``, or the cores shared among MPI's processes; bad values named."""
+    monkeypatch.setenv("FENICSBEAM_THREADS", "3")
+    assert cells.thread_count() == 3
+    for bad in ("0", "-1", "two", "1.5"):
+        monkeypatch.setenv("FENICSBEAM_THREADS", bad)
+        with pytest.raises(ValueError, match=f"FENICSBEAM_THREADS .* not '{bad}'"):
+            cells.thread_count()
+    monkeypatch.delenv("FENICSBEAM_THREADS")
+    monkeypatch.setattr(cells.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    assert cells.thread_count() == 4 // MPI.COMM_WORLD.size
+
+
+def test_shared_blocks():
+    """A chain of 6 two-node cells on 2 threads (cells 0-2, 3-5): only node 3 is touched by
+    both ranges, so only the blocks (3, 3) and the boundary cells 2 and 3."""
+    dofs = np.array([[i, i + 1] for i in range(6)], np.int64)
+    vector = cells._shared(dofs, 2).reshape(6, 2)
+    assert vector.tolist() == [[0, 0], [0, 0], [0, 1], [1, 0], [0, 0], [0, 0]]
+    matrix = cells._shared(dofs[:, :, None] * 7 + dofs[:, None, :], 2).reshape(6, 2, 2)
+    assert np.flatnonzero(matrix).tolist() == [2 * 4 + 3, 3 * 4 + 0]
+    assert cells._shared(dofs, 1).sum() == 0
