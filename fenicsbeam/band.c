@@ -9,9 +9,18 @@
  * copies and the rows of each elimination step, not the block products or the triangular
  * solves (-fopt-info-vec: their blocks share one array).
  *
- * Plain C17, no Python or PETSc headers: loaded with ctypes.
+ * Two ends at once ("burn at both ends"): with a split m, the top rows 0 ... m - 1 are
+ * eliminated downwards (LU) and the bottom rows n - 1 ... m + w upwards (UL), on two
+ * threads, for no row of one touches a row of the other; the w separator rows
+ * m ... m + w - 1 come last, reduced by both and then among themselves. That is the block LU
+ * of the matrix reordered as top, bottom (reversed), separator, whose factors keep the
+ * band: a bottom row k stores its upper blocks U_kj (j > k) as they were reduced and its
+ * lower ones as W_kj = D_k^-1 A_kj (j < k). A split m = n is the one-ended LU.
+ *
+ * Plain C17 and POSIX threads, no Python or PETSc headers: loaded with ctypes.
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -110,112 +119,295 @@ static void getrs1(const double *restrict D, const int *restrict piv, double *re
   }
 }
 
-/* The band of block rows of the BAIJ arrays (ia, ja; blocks column major), then its LU,
- * row by row (the rows above row k are finished when it is reduced).
- * Returns 0, or 1 + the row of a zero pivot (or the first row of a block row with an entry
- * that is not finite). */
-int64_t band_factor(int64_t n, int64_t w, const int32_t *restrict ia, const int32_t *restrict ja,
-                    const double *restrict a, double *restrict F, int32_t *restrict pivots)
+/* The band's geometry, its BAIJ source and its factor. */
+typedef struct
 {
-  const int64_t width = 2 * w + 1, b2 = BS * BS;
-  for (int64_t k = 0; k < n; ++k)
+  int64_t n, w, m;                 /* block rows, band, split (m = n: one end) */
+  const int32_t *ia, *ja;          /* the BAIJ pattern */
+  const double *a;                 /* its values (blocks column major) */
+  double *F;                       /* the factor, band storage */
+  int32_t *pivots;                 /* D_k's row swaps, BS per block row */
+} band;
+
+static double *block(const band *B, int64_t k, int64_t j)
+{
+  return B->F + (k * (2 * B->w + 1) + (j - k + B->w)) * BS * BS;
+}
+
+static int64_t lowest(const band *B, int64_t k) { return k > B->w ? k - B->w : 0; }
+
+static int64_t highest(const band *B, int64_t k)
+{
+  return k + B->w < B->n - 1 ? k + B->w : B->n - 1;
+}
+
+/* Block row k of the BAIJ arrays into the band, the blocks it lacks zeros: 0, or 1 if an
+ * entry is not finite. */
+static int load(const band *B, int64_t k)
+{
+  const int64_t w = B->w, b2 = BS * BS;
+  double *row = block(B, k, k - w);
+  double finite[BS] = {0.0}; /* sums of 0 v: 0, or NaN for an infinite or NaN entry */
+  int64_t next = k - w;      /* the first block of the row not yet written */
+  for (int32_t e = B->ia[k]; e < B->ia[k + 1]; ++e)
   {
-    double *row = F + k * width * b2;
-    double finite[BS] = {0.0}; /* sums of 0 v: 0, or NaN for an infinite or NaN entry */
-    int64_t next = k - w; /* the first block of the row not yet written */
-    for (int32_t e = ia[k]; e < ia[k + 1]; ++e)
-    {
-      if (ja[e] > next)
-        memset(row + (next - k + w) * b2, 0, (size_t)((ja[e] - next) * b2) * sizeof(double));
-      next = ja[e] + 1;
-      double *restrict blk = row + (ja[e] - k + w) * b2;
-      const double *restrict src = a + (int64_t)e * b2;
-      for (int c = 0; c < BS; ++c)
-        for (int r = 0; r < BS; ++r)
-        {
-          blk[r * BS + c] = src[c * BS + r];
-          finite[r] += 0.0 * src[c * BS + r];
-        }
-    }
-    if (k + w + 1 > next)
-      memset(row + (next - k + w) * b2, 0, (size_t)((k + w + 1 - next) * b2) * sizeof(double));
-    for (int r = 0; r < BS; ++r)
-      if (finite[r] != 0.0)
-        return k * BS + 1;
-    /* F_kj -= F_ki W_ij for the rows i above, W_ij = D_i^-1 A_ij their upper blocks */
-    for (int64_t i = (k > w ? k - w : 0); i < k; ++i)
-    {
-      const double *L = row + (i - k + w) * b2;
-      const double *upper = F + i * width * b2;
-      int64_t last = (i + w < n - 1 ? i + w : n - 1);
-      for (int64_t j = i + 1; j <= last; ++j)
+    const int64_t j = B->ja[e];
+    if (j > next)
+      memset(row + (next - k + w) * b2, 0, (size_t)((j - next) * b2) * sizeof(double));
+    next = j + 1;
+    double *restrict blk = row + (j - k + w) * b2;
+    const double *restrict src = B->a + (int64_t)e * b2;
+    for (int c = 0; c < BS; ++c)
+      for (int r = 0; r < BS; ++r)
       {
-        const double *W = upper + (j - i + w) * b2;
-        double *C = row + (j - k + w) * b2;
-        for (int r = 0; r < BS; ++r)
-          for (int m = 0; m < BS; ++m)
-          {
-            double f = L[r * BS + m];
-            for (int c = 0; c < BS; ++c)
-              C[r * BS + c] -= f * W[m * BS + c];
-          }
+        blk[r * BS + c] = src[c * BS + r];
+        finite[r] += 0.0 * src[c * BS + r];
       }
-    }
-    double *D = row + w * b2;
-    int piv[BS];
-    int zero = getrf(D, piv);
-    if (zero)
-      return k * BS + zero;
+  }
+  if (k + w + 1 > next)
+    memset(row + (next - k + w) * b2, 0, (size_t)((k + w + 1 - next) * b2) * sizeof(double));
+  for (int r = 0; r < BS; ++r)
+    if (finite[r] != 0.0)
+      return 1;
+  return 0;
+}
+
+/* C_kj -= F_ki F_ij for the blocks j from j0 to j1 of row k: the elimination of row i's
+ * unknowns from row k (F_ki its multiplier, F_ij = D_i^-1 A_ij). */
+static void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
+{
+  const double *restrict L = block(B, k, i);
+  for (int64_t j = j0; j <= j1; ++j)
+  {
+    const double *restrict W = block(B, i, j);
+    double *restrict C = block(B, k, j);
     for (int r = 0; r < BS; ++r)
-      pivots[k * BS + r] = piv[r];
-    int64_t last = (k + w < n - 1 ? k + w : n - 1);
-    for (int64_t j = k + 1; j <= last; ++j)
-      getrs(D, piv, row + (j - k + w) * b2);
+      for (int q = 0; q < BS; ++q)
+      {
+        double f = L[r * BS + q];
+        for (int c = 0; c < BS; ++c)
+          C[r * BS + c] -= f * W[q * BS + c];
+      }
+  }
+}
+
+/* D_k factorised, and F_kj = D_k^-1 C_kj for j from j0 to j1 (not k): 0, or 1 + the
+ * column of a zero pivot. */
+static int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
+{
+  double *D = block(B, k, k);
+  int piv[BS];
+  int zero = getrf(D, piv);
+  if (zero)
+    return zero;
+  for (int r = 0; r < BS; ++r)
+    B->pivots[k * BS + r] = piv[r];
+  for (int64_t j = j0; j <= j1; ++j)
+    if (j != k)
+      getrs(D, piv, block(B, k, j));
+  return 0;
+}
+
+/* 1 + the first unknown of row k: its failure (a non-finite entry, or a zero pivot). */
+static int64_t failed(int64_t k, int zero) { return k * BS + (zero ? zero : 1); }
+
+/* The top rows 0 ... m - 1, downwards: 0 or a failure. */
+static int64_t top(const band *B)
+{
+  for (int64_t k = 0; k < B->m; ++k)
+  {
+    if (load(B, k))
+      return failed(k, 0);
+    for (int64_t i = lowest(B, k); i < k; ++i)
+      reduce(B, k, i, i + 1, highest(B, i));
+    int zero = finish(B, k, k + 1, highest(B, k));
+    if (zero)
+      return failed(k, zero);
   }
   return 0;
 }
 
-/* x = A^-1 b from the LU of band_factor. */
-void band_solve(int64_t n, int64_t w, const double *restrict F, const int32_t *restrict pivots,
-                const double *restrict b, double *restrict x)
+/* The bottom rows n - 1 ... m + w, upwards: 0 or a failure. */
+static int64_t bottom(const band *B)
 {
-  const int64_t width = 2 * w + 1, b2 = BS * BS;
-  for (int64_t k = 0; k < n; ++k)
+  for (int64_t k = B->n - 1; k >= B->m + B->w; --k)
   {
-    const double *row = F + k * width * b2;
-    double z[BS];
-    memcpy(z, b + k * BS, sizeof z);
-    for (int64_t i = (k > w ? k - w : 0); i < k; ++i)
-    {
-      const double *L = row + (i - k + w) * b2;
-      for (int r = 0; r < BS; ++r)
-      {
-        double s = 0.0;
-        for (int c = 0; c < BS; ++c)
-          s += L[r * BS + c] * x[i * BS + c];
-        z[r] -= s;
-      }
-    }
-    int piv[BS];
+    if (load(B, k))
+      return failed(k, 0);
+    for (int64_t i = highest(B, k); i > k; --i)
+      reduce(B, k, i, lowest(B, i), i - 1);
+    int zero = finish(B, k, lowest(B, k), k - 1);
+    if (zero)
+      return failed(k, zero);
+  }
+  return 0;
+}
+
+/* The separator rows m ... m + w - 1: reduced by the top rows and the bottom ones, then
+ * among themselves. 0 or a failure. */
+static int64_t separator(const band *B)
+{
+  const int64_t m = B->m, s = m + B->w < B->n ? m + B->w : B->n;
+  for (int64_t k = m; k < s; ++k)
+  {
+    if (load(B, k))
+      return failed(k, 0);
+    for (int64_t i = lowest(B, k); i < m; ++i)
+      reduce(B, k, i, i + 1, highest(B, i));
+    for (int64_t i = highest(B, k); i >= s; --i)
+      reduce(B, k, i, lowest(B, i), i - 1);
+    for (int64_t i = m; i < k; ++i)
+      reduce(B, k, i, i + 1, s - 1);
+    int zero = finish(B, k, k + 1, s - 1);
+    if (zero)
+      return failed(k, zero);
+  }
+  return 0;
+}
+
+typedef struct
+{
+  const band *B;
+  int64_t result;
+} job;
+
+static void *bottom_job(void *argument)
+{
+  job *j = argument;
+  j->result = bottom(j->B);
+  return 0;
+}
+
+/* The block rows of the BAIJ arrays (ia, ja; blocks column major) into the band storage F,
+ * and their LU in place, split at m (0 <= m <= n; m = n: one end), the bottom on a second
+ * thread if threads > 1. Returns 0, or 1 + the first unknown of a row with a
+ * zero pivot or an entry that is not finite (the first found: the lower of the two ends',
+ * else the separator's). */
+int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *restrict ia,
+                    const int32_t *restrict ja, const double *restrict a, double *restrict F,
+                    int32_t *restrict pivots)
+{
+  const band B = {n, w, m < n ? m : n, ia, ja, a, F, pivots};
+  job lower = {&B, 0};
+  pthread_t id;
+  const int parallel = B.m < n && threads > 1 && pthread_create(&id, 0, bottom_job, &lower) == 0;
+  int64_t upper = top(&B);
+  if (parallel)
+    pthread_join(id, 0);
+  else
+    lower.result = bottom(&B);
+  if (upper || lower.result)
+    return upper && (!lower.result || upper < lower.result) ? upper : lower.result;
+  return separator(&B);
+}
+
+/* z -= sum_i F_ki x_i for the i of [i0, i1]. */
+static void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const double *restrict x,
+                     double *restrict z)
+{
+  for (int64_t i = i0; i <= i1; ++i)
+  {
+    const double *L = block(B, k, i);
     for (int r = 0; r < BS; ++r)
-      piv[r] = pivots[k * BS + r];
-    getrs1(row + w * b2, piv, z);
-    memcpy(x + k * BS, z, sizeof z);
-  }
-  for (int64_t k = n - 1; k >= 0; --k)
-  {
-    const double *row = F + k * width * b2;
-    int64_t last = (k + w < n - 1 ? k + w : n - 1);
-    for (int64_t j = k + 1; j <= last; ++j)
     {
-      const double *W = row + (j - k + w) * b2;
-      for (int r = 0; r < BS; ++r)
-      {
-        double s = 0.0;
-        for (int c = 0; c < BS; ++c)
-          s += W[r * BS + c] * x[j * BS + c];
-        x[k * BS + r] -= s;
-      }
+      double t = 0.0;
+      for (int c = 0; c < BS; ++c)
+        t += L[r * BS + c] * x[i * BS + c];
+      z[r] -= t;
     }
   }
+}
+
+/* x_k = D_k^-1 (x_k - sum_i F_ki x_i) for the i of [i0, i1] and [i2, i3] (the forward solve
+ * of row k, x_k holding b_k). */
+static void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2, int64_t i3,
+                    double *restrict x)
+{
+  double z[BS];
+  memcpy(z, x + k * BS, sizeof z);
+  subtract(B, k, i0, i1, x, z);
+  subtract(B, k, i2, i3, x, z);
+  int piv[BS];
+  for (int r = 0; r < BS; ++r)
+    piv[r] = B->pivots[k * BS + r];
+  getrs1(block(B, k, k), piv, z);
+  memcpy(x + k * BS, z, sizeof z);
+}
+
+/* x_k -= sum_j F_kj x_j for the j of [j0, j1] (the backward solve of row k). */
+static void backward(const band *B, int64_t k, int64_t j0, int64_t j1, double *restrict x)
+{
+  for (int64_t j = j0; j <= j1; ++j)
+  {
+    const double *W = block(B, k, j);
+    for (int r = 0; r < BS; ++r)
+    {
+      double t = 0.0;
+      for (int c = 0; c < BS; ++c)
+        t += W[r * BS + c] * x[j * BS + c];
+      x[k * BS + r] -= t;
+    }
+  }
+}
+
+/* One end's half of the solve: the forward one (pass 0) or the backward one (pass 1). */
+typedef struct
+{
+  const band *B;
+  int pass;
+  double *x;
+} half;
+
+static void *top_half(void *argument)
+{
+  const half *h = argument;
+  const band *B = h->B;
+  if (h->pass == 0)
+    for (int64_t k = 0; k < B->m; ++k)
+      forward(B, k, lowest(B, k), k - 1, 0, -1, h->x);
+  else
+    for (int64_t k = B->m - 1; k >= 0; --k)
+      backward(B, k, k + 1, highest(B, k), h->x);
+  return 0;
+}
+
+static void *bottom_half(void *argument)
+{
+  const half *h = argument;
+  const band *B = h->B;
+  if (h->pass == 0)
+    for (int64_t k = B->n - 1; k >= B->m + B->w; --k)
+      forward(B, k, k + 1, highest(B, k), 0, -1, h->x);
+  else
+    for (int64_t k = B->m + B->w; k < B->n; ++k)
+      backward(B, k, lowest(B, k), k - 1, h->x);
+  return 0;
+}
+
+/* Both ends' halves of a pass, the bottom on a second thread if there is one to make. */
+static void ends(const band *B, int pass, int64_t threads, double *x)
+{
+  half h = {B, pass, x};
+  pthread_t id;
+  const int parallel = B->m < B->n && threads > 1 && pthread_create(&id, 0, bottom_half, &h) == 0;
+  top_half(&h);
+  if (parallel)
+    pthread_join(id, 0);
+  else
+    bottom_half(&h);
+}
+
+/* x = A^-1 b from the LU of band_factor (the same n, w, m). */
+void band_solve(int64_t n, int64_t w, int64_t m, int64_t threads, const double *restrict F,
+                const int32_t *restrict pivots, const double *restrict b, double *restrict x)
+{
+  const band B = {n, w, m < n ? m : n, 0, 0, 0, (double *)F, (int32_t *)pivots};
+  const int64_t s = B.m + w < n ? B.m + w : n;
+  memcpy(x, b, (size_t)(n * BS) * sizeof(double));
+  ends(&B, 0, threads, x);
+  for (int64_t k = B.m; k < s; ++k) /* the top's and the separator's terms, the bottom's */
+    forward(&B, k, lowest(&B, k), k - 1, s, highest(&B, k), x);
+  for (int64_t k = s - 1; k >= B.m; --k)
+    backward(&B, k, k + 1, s - 1, x);
+  ends(&B, 1, threads, x);
 }

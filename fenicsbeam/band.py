@@ -23,6 +23,13 @@ block products or the triangular solves). The matrix is read in place from
 PETSc's BAIJ arrays, and each block of the factor is written once. On 10 000 P1 elements
 it takes 8 ms.
 
+With two threads (:func:`fenicsbeam.clib.thread_count`) and at least :data:`THREAD_ROWS`
+block rows, both ends are eliminated at once: the top half of the rows downwards and the
+bottom half upwards, on a thread each, and the band's w rows between them last (``band.c``):
+the block LU of the rows reordered, a different factor of the same matrix, whose
+elimination also pivots only inside the diagonal blocks. The triangular solves split the
+same way.
+
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
 for P1 beams of at least :data:`BAND_NODES` nodes), which recovers what the LU without
 pivoting across blocks loses (EA/EI of 1e11). A zero or non-finite pivot, or an entry that
@@ -46,7 +53,7 @@ import numpy.typing as npt
 
 from fenicsbeam import clib
 
-__all__ = ["BAND_NODES", "MAX_BLOCK", "MAX_WIDTH", "BandLU", "bandwidth", "library"]
+__all__ = ["BAND_NODES", "MAX_BLOCK", "MAX_WIDTH", "THREAD_ROWS", "BandLU", "bandwidth", "library"]
 
 #: The widest band (blocks on either side of the diagonal) factorised in the band; a
 #: single beam of degree p has about p.
@@ -61,6 +68,13 @@ MAX_BLOCK = 8
 #: 10 000: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
 #: numbering, which it fills) PETSc's sparse block LU is faster (``--degree 2``, ``3``).
 BAND_NODES = 300
+
+#: The fewest block rows whose LU is split between two threads, and whose triangular solves
+#: are: a thread costs about 30 us to make and join. On block tridiagonal matrices of 8 x 8
+#: blocks, the factorisation took 0.204 instead of 0.294 ms at 300 rows; the solves 0.120
+#: instead of 0.073 ms at 300 rows, as long at 2000 (0.396 and 0.402 ms), 0.845 instead of
+#: 1.169 ms at 4000 (the README's "Both ends of the band at once").
+THREAD_ROWS = {"factor": 300, "solve": 3000}
 
 _SOURCE = Path(__file__).with_name("band.c")
 _INT64, _PTR = ctypes.c_int64, ctypes.c_void_p
@@ -78,9 +92,9 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
     target = clib.build(_SOURCE, folder, f"fenicsbeam_band{bs}", [f"BLOCK_SIZE={bs}"])
     lib = ctypes.CDLL(str(target))
     lib.band_factor.restype = _INT64
-    lib.band_factor.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR, _PTR]
+    lib.band_factor.argtypes = [_INT64, _INT64, _INT64, _INT64, _PTR, _PTR, _PTR, _PTR, _PTR]
     lib.band_solve.restype = None
-    lib.band_solve.argtypes = [_INT64, _INT64, _PTR, _PTR, _PTR, _PTR]
+    lib.band_solve.argtypes = [_INT64, _INT64, _INT64, _INT64, _PTR, _PTR, _PTR, _PTR]
     return lib
 
 
@@ -99,11 +113,13 @@ class BandLU:
     Args:
         folder: where the compiled ``band.c`` is kept (default: the JIT cache,
             :func:`fenicsbeam.solver.cache_dir`).
+        threads: 1 for one end, more for both (default: :func:`fenicsbeam.clib.thread_count`).
     """
 
-    def __init__(self, folder: Path | None = None):
+    def __init__(self, folder: Path | None = None, threads: int | None = None):
         """Nothing is compiled or allocated until the first set-up."""
         self.folder = folder
+        self.threads = threads
         self._lib: ctypes.CDLL | None = None
         self._pattern: tuple[float, ...] | None = None
         self._fallback: PETSc.PC | None = None
@@ -125,7 +141,7 @@ class BandLU:
         clib.check(petsc.MatSeqBAIJGetArray(mat, values), "MatSeqBAIJGetArray")
         try:
             zero = self._lib.band_factor(
-                self.n, self.width, *self._pattern_arrays, self._values, *self._factor_arrays
+                *self._shape, *self._pattern_arrays, self._values, *self._factor_arrays
             )
         finally:
             clib.check(petsc.MatSeqBAIJRestoreArray(mat, values), "MatSeqBAIJRestoreArray")
@@ -150,6 +166,13 @@ class BandLU:
 
             self.folder = cache_dir()
         self._lib = library(self.folder, self.bs)
+        threads = clib.thread_count() if self.threads is None else self.threads
+        # (n, w, the split, threads): the top rows to the split, the bottom from w rows on
+        ends = threads > 1 and self.n >= THREAD_ROWS["factor"]
+        split = (self.n - self.width) // 2 if ends else self.n
+        self._shape = (self.n, self.width, split, threads)
+        solves = threads if self.n >= THREAD_ROWS["solve"] else 1
+        self._solve_shape = (self.n, self.width, split, solves)
         # kept alive here, passed by address
         self.ia = np.ascontiguousarray(ia, dtype=np.int32)
         self.ja = np.ascontiguousarray(ja, dtype=np.int32)
@@ -172,7 +195,7 @@ class BandLU:
         vx, vy = ctypes.c_void_p(x.handle), ctypes.c_void_p(y.handle)
         clib.check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
         clib.check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
-        self._lib.band_solve(self.n, self.width, *self._factor_arrays, b, out)
+        self._lib.band_solve(*self._solve_shape, *self._factor_arrays, b, out)
         clib.check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
         clib.check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
@@ -183,9 +206,11 @@ class BandLU:
         elif self._fallback is not None:
             viewer.printfASCII(f"  the band's block LU: {self.width} blocks wide, PETSc's LU\n")
         else:
+            n, _, split, _ = self._shape
+            ends = f", both ends at once (split at row {split})" if split < n else ""
             viewer.printfASCII(
                 f"  the band's block LU: {self.n} block rows of {self.bs}, a band of "
-                f"{self.width} blocks on either side\n"
+                f"{self.width} blocks on either side{ends}\n"
             )
 
     def reset(self, pc: PETSc.PC) -> None:

@@ -18,12 +18,14 @@ diagonal. The vectors and matrices are DOLFINx's to the last bit
 (``tests/unit/test_cells.py``).
 
 An integral of at least :data:`THREAD_CELLS` entities per thread is shared between
-threads (:func:`thread_count`; POSIX threads made at each call), each over a contiguous range of
-its entities. A thread adds to the blocks that no other range touches; the blocks that two
-ranges touch (on a beam, the node between two ranges) are added to after the threads end,
-on one thread, by the entities that touch them in their order. Each block thus receives
-its contributions in the order of one loop, and the vectors and matrices are the same to
-the last bit on any number of threads (tested with 1, 2 and 3).
+threads (:func:`fenicsbeam.clib.thread_count`; POSIX threads made at each call), each over
+a contiguous range of its entities. A thread adds to the blocks that no other range
+touches; the blocks that two ranges touch (on a beam, the node between two ranges) are
+added to after the threads end, on one thread, by the entities that touch them in their
+order. Each block thus receives its contributions in the order of one loop, and the vectors
+and matrices are the same to the last bit on any number of threads (tested with 1, 2 and
+3). On 10 000 P1 elements, 2 threads take the "mip" matrix from 14.5 to 8.0 ms and the
+residual from 2.5 to 1.4 ms (``benchmarks/bench_newton.py``).
 
 It takes a form of cell and exterior facet integrals (a beam's ends) on one process, whose
 spaces' elements need no dof transformations (Lagrange and DG on intervals), and a matrix
@@ -35,11 +37,9 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import os
 from pathlib import Path
 from typing import Any
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem
@@ -50,7 +50,7 @@ from dolfinx.fem import IntegralType
 
 from fenicsbeam import clib
 
-__all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly", "thread_count"]
+__all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 
 #: The fewest cells of a form that the loop assembles: its set-up (0.4 ms per form) pays
 #: for itself in about ten Newton iterations at 300 cells (0.3 ms saved per iteration at
@@ -126,29 +126,6 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
     lib.fb_vector.argtypes = [_PTR, _I32, _PTR, _I64, _PTR]
     lib.fb_matrix.argtypes = [_PTR, _I32, _PTR, _PTR, _I64, _PTR, _I64, _PTR, _PTR]
     return lib
-
-
-def thread_count() -> int:
-    """How many threads an integral of many entities is shared between (1: none).
-
-    ``$FENICSBEAM_THREADS`` (a whole number from 1), or, without it, the cores this process
-    may run on (``os.sched_getaffinity``, else ``os.cpu_count()``) shared among MPI's
-    processes: all of them for one process, one each for ``mpiexec -n 2`` on 2 cores.
-    """
-    value = os.environ.get("FENICSBEAM_THREADS")
-    if value is None:
-        affinity = getattr(os, "sched_getaffinity", None)
-        cores = len(affinity(0)) if affinity is not None else os.cpu_count() or 1
-        return max(1, cores // MPI.COMM_WORLD.size)
-    try:
-        count = int(value)
-    except ValueError:
-        count = 0
-    if count < 1:
-        raise ValueError(
-            f"FENICSBEAM_THREADS must be a whole number of threads from 1, not {value!r}"
-        )
-    return count
 
 
 def _shared(blocks: npt.NDArray[np.int64], threads: int) -> npt.NDArray[np.uint8]:
@@ -293,7 +270,8 @@ class CellAssembly:
         ``folder``: where the compiled ``cells.c`` is kept (default: the JIT cache,
         :func:`fenicsbeam.solver.cache_dir`); ``min_cells``: ``None`` for a mesh of fewer
         cells; ``threads``: the most threads an integral is shared between (default:
-        :func:`thread_count`), each with :data:`THREAD_CELLS` of its entities at least.
+        :func:`fenicsbeam.clib.thread_count`), each with :data:`THREAD_CELLS` of its
+        entities at least.
         """
         if not isinstance(form, dolfinx.fem.Form):
             return None
@@ -316,7 +294,7 @@ class CellAssembly:
             from fenicsbeam.solver import cache_dir  # (here: the solver imports this module)
 
             folder = cache_dir()
-        return cls(form, kernels, folder, thread_count() if threads is None else threads)
+        return cls(form, kernels, folder, clib.thread_count() if threads is None else threads)
 
     def _update_constants(self) -> None:
         """The constants' values now (a load factor changes between calls)."""

@@ -1,7 +1,8 @@
 """fenicsbeam's own C libraries (``band.c``, ``cells.c``): compiled once into a folder, loaded.
 
-Plain C17 with no Python or PETSc headers, loaded with :mod:`ctypes`; PETSc's functions are
-called through petsc4py's extension module (:func:`petsc`).
+Plain C17 and POSIX threads with no Python or PETSc headers, loaded with :mod:`ctypes`;
+PETSc's functions are called through petsc4py's extension module (:func:`petsc`). The
+threads they may use: :func:`thread_count`.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from mpi4py import MPI
 from petsc4py import PETSc
 
-__all__ = ["FLAGS", "build", "check", "petsc"]
+__all__ = ["FLAGS", "build", "check", "petsc", "thread_count"]
 
 #: The C compiler's flags (with the source's own ``-D`` definitions).
 FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared", "-pthread")
@@ -67,3 +69,26 @@ def check(error: int, name: str) -> None:
     """Raise if a PETSc function returned an error code."""
     if error:
         raise RuntimeError(f"PETSc's {name} failed (error {error})")
+
+
+def thread_count() -> int:
+    """How many threads the C loops may use (1: none): the cells' and the band's.
+
+    ``$FENICSBEAM_THREADS`` (a whole number from 1), or, without it, the cores this process
+    may run on (``os.sched_getaffinity``, else ``os.cpu_count()``) shared among MPI's
+    processes: all of them for one process, one each for ``mpiexec -n 2`` on 2 cores.
+    """
+    value = os.environ.get("FENICSBEAM_THREADS")
+    if value is None:
+        affinity = getattr(os, "sched_getaffinity", None)
+        cores = len(affinity(0)) if affinity is not None else os.cpu_count() or 1
+        return max(1, cores // MPI.COMM_WORLD.size)
+    try:
+        count = int(value)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise ValueError(
+            f"FENICSBEAM_THREADS must be a whole number of threads from 1, not {value!r}"
+        )
+    return count

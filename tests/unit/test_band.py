@@ -80,6 +80,84 @@ def test_the_band_solves_as_a_dense_lu(folder, bs, width):
     assert np.abs(x.array - expected).max() < 1e-13 * np.abs(expected).max()
 
 
+def _factor_and_solve(folder, A: np.ndarray, bs: int, split: int, threads: int, b: np.ndarray):
+    """``band.c`` called directly on ``A`` with this split: (its return, the solution)."""
+    M = baij(A, bs)
+    ia, ja = (np.ascontiguousarray(v, dtype=np.int32) for v in M.getRowIJ(compressed=True))
+    n, width = len(ia) - 1, bandwidth(ia, ja)
+    rows = np.repeat(np.arange(n), np.diff(ia))
+    blocks = A.reshape(n, bs, n, bs).transpose(0, 2, 1, 3)[rows, ja]
+    values = np.ascontiguousarray(blocks.transpose(0, 2, 1)).ravel()  # (column major)
+    F = np.full(n * (2 * width + 1) * bs * bs, np.nan)
+    pivots = np.zeros(n * bs, np.int32)
+    lib = band.library(folder, bs)
+    shape = (n, width, split, threads)
+    code = lib.band_factor(*shape, ia.ctypes.data, ja.ctypes.data, values.ctypes.data,
+                           F.ctypes.data, pivots.ctypes.data)  # fmt: skip
+    x = np.full(n * bs, np.nan)
+    lib.band_solve(*shape, F.ctypes.data, pivots.ctypes.data, b.ctypes.data, x.ctypes.data)
+    return code, x
+
+
+@pytest.mark.parametrize(("bs", "width"), [(1, 1), (3, 2), (8, 1), (8, 3), (2, MAX_WIDTH)])
+def test_both_ends_at_once_solve_as_a_dense_lu(folder, bs, width):
+    """Every split of the rows into a top, a separator and a bottom, on one thread or two,
+    solves as the dense LU does (the split 0: all bottom; n: all top, the one-ended LU)."""
+    n = 3 * width + 9
+    A = banded(n, bs, width, seed=3 + bs)
+    b = np.random.default_rng(4).uniform(-1, 1, n * bs)
+    expected = np.linalg.solve(A, b)
+    for split in range(n + 1):
+        for threads in (1, 2):
+            code, x = _factor_and_solve(folder, A, bs, split, threads, b)
+            assert code == 0
+            assert np.abs(x - expected).max() < 1e-13 * np.abs(expected).max(), (split, threads)
+
+
+def test_both_ends_at_once_report_the_failing_row(folder):
+    """A zero row in the bottom (rows 11-29), in the top (0-9) and the bottom: the top's;
+    in the separator (row 10): its; in the separator and the bottom: the bottom's (the
+    separator comes after the ends)."""
+    n, bs = 30, 8
+    b = np.ones(n * bs)
+    for rows, expected in (((20,), 20), ((20, 4), 4), ((10,), 10), ((10, 25), 25)):
+        A = banded(n, bs, 1)
+        for row in rows:
+            A[8 * row + 3, :] = 0.0
+        for threads in (1, 2):
+            code, _ = _factor_and_solve(folder, A, bs, 10, threads, b)
+            assert (code - 1) // bs == expected, (rows, threads, code)
+    A = banded(n, bs, 1)
+    A[8 * 27 + 2, 8 * 27 + 4] = np.inf
+    assert _factor_and_solve(folder, A, bs, 10, 2, b)[0] == 27 * bs + 1
+
+
+def test_the_pc_takes_both_ends_on_two_threads(folder, monkeypatch):
+    """From THREAD_ROWS rows with two threads; a new matrix of the pattern factorised again."""
+    monkeypatch.setattr(band, "THREAD_ROWS", {"factor": 20, "solve": 20})
+    A = banded(30, 8, 1, seed=5)
+    M = baij(A, 8)
+    ksp = PETSc.KSP().create(MPI.COMM_SELF)
+    ksp.setType("preonly")
+    ksp.getPC().setType("python")
+    ksp.getPC().setPythonContext(BandLU(folder, threads=2))
+    ksp.setOperators(M)
+    b = np.random.default_rng(6).uniform(-1, 1, 240)
+    x = M.createVecRight()
+    for scale in (1.0, 3.0):
+        ksp.solve(PETSc.Vec().createWithArray(b), x)
+        expected = np.linalg.solve(scale * A, b)
+        assert np.abs(x.array - expected).max() < 1e-13 * np.abs(expected).max()
+        M.scale(3.0)
+        ksp.setOperators(M)
+    context = ksp.getPC().getPythonContext()
+    assert context._shape == context._solve_shape == (30, 1, 14, 2)
+    viewer = PETSc.Viewer().createASCII(str(folder / "view2.txt"), comm=MPI.COMM_SELF)
+    ksp.view(viewer)
+    viewer.destroy()
+    assert "both ends at once (split at row 14)" in (folder / "view2.txt").read_text()
+
+
 def test_a_new_matrix_of_the_same_pattern_is_factorised_again(folder):
     """The pattern is read once; new values are factorised at each set-up."""
     A = banded(30, 8, 1)

@@ -10,7 +10,7 @@ import pytest
 import ufl
 from dolfinx import cpp as _cpp
 
-from fenicsbeam import cells
+from fenicsbeam import cells, clib
 from fenicsbeam.cells import MIN_CELLS, CellAssembly
 from fenicsbeam.solver import jit_options
 
@@ -210,14 +210,14 @@ def test_what_it_does_not_take(setting):
 def test_threads(monkeypatch):
     """``$FENICSBEAM_THREADS``, or the cores shared among MPI's processes; bad values named."""
     monkeypatch.setenv("FENICSBEAM_THREADS", "3")
-    assert cells.thread_count() == 3
+    assert clib.thread_count() == 3
     for bad in ("0", "-1", "two", "1.5"):
         monkeypatch.setenv("FENICSBEAM_THREADS", bad)
         with pytest.raises(ValueError, match=f"FENICSBEAM_THREADS .* not '{bad}'"):
-            cells.thread_count()
+            clib.thread_count()
     monkeypatch.delenv("FENICSBEAM_THREADS")
-    monkeypatch.setattr(cells.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
-    assert cells.thread_count() == 4 // MPI.COMM_WORLD.size
+    monkeypatch.setattr(clib.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    assert clib.thread_count() == 4 // MPI.COMM_WORLD.size
 
 
 def test_shared_blocks():

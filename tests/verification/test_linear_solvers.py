@@ -35,6 +35,33 @@ def test_band_petsc_and_mumps_agree():
 
 
 @serial
+def test_the_band_and_the_cells_on_two_threads_solve_as_on_one(monkeypatch):
+    """The bend of 3000 P1 elements (the band's LU with both ends at once and threaded
+    solves, the cells' loop on two threads) against one thread and MUMPS: the same tip to
+    1e-9, the same Newton iterations."""
+    from fenicsbeam import band, cells
+
+    scene = bend45(P=600.0, elements=band.THREAD_ROWS["solve"], degree=1, steps=2)
+    tips, iterations = {}, {}
+    for threads in ("1", "2"):
+        monkeypatch.setenv("FENICSBEAM_THREADS", threads)
+        solver = Solver(BeamProblem(scene))
+        assert solver.linear_solver == "band"
+        report = solver.solve()
+        assert report.converged
+        context = solver.snes.getKSP().getPC().getPythonContext()
+        n = context.n
+        assert context._solve_shape[2:] == ((n - 1) // 2, 2) if threads == "2" else (n, 1)
+        loop = solver._callbacks._cells
+        assert loop._integrals[0].threads == int(threads) and cells.THREAD_CELLS[2] < n
+        tips[threads] = solver.problem.end_state("bend", "end")[0]
+        iterations[threads] = report.newton_iterations
+    mumps = solve(with_solver(scene, "mumps"))[0].end_state("bend", "end")[0]
+    assert np.linalg.norm(tips["2"] - mumps) < 1e-9 and np.linalg.norm(tips["1"] - mumps) < 1e-9
+    assert iterations["1"] == iterations["2"]
+
+
+@serial
 def test_auto_picks_petscs_lu_for_one_beam_and_can_switch():
     problem = BeamProblem(bend45(P=600.0, elements=8))
     solver = Solver(problem)
