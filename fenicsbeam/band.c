@@ -29,9 +29,13 @@
 #endif
 #define BS BLOCK_SIZE
 
+/* The helpers, inlined into each end's loops: GCC's own choice kept calls, and the one-ended
+ * LU took 8.3 instead of 7.7 ms on 10 000 rows of 8, its solves 3.2 instead of 2.75 ms. */
+#define INLINE static inline __attribute__((always_inline))
+
 /* LU of D in place (rows swapped by piv; U's diagonal as reciprocals): 0, or 1 + the column
  * of a zero pivot. */
-static int getrf(double *restrict D, int *restrict piv)
+INLINE int getrf(double *restrict D, int *restrict piv)
 {
   for (int k = 0; k < BS; ++k)
   {
@@ -67,7 +71,7 @@ static int getrf(double *restrict D, int *restrict piv)
 }
 
 /* B <- D^-1 B, for the BS columns of the block B. */
-static void getrs(const double *restrict D, const int *restrict piv, double *restrict B)
+INLINE void getrs(const double *restrict D, const int *restrict piv, double *restrict B)
 {
   for (int k = 0; k < BS; ++k)
     if (piv[k] != k)
@@ -99,7 +103,7 @@ static void getrs(const double *restrict D, const int *restrict piv, double *res
 }
 
 /* b <- D^-1 b. */
-static void getrs1(const double *restrict D, const int *restrict piv, double *restrict b)
+INLINE void getrs1(const double *restrict D, const int *restrict piv, double *restrict b)
 {
   for (int k = 0; k < BS; ++k)
     if (piv[k] != k)
@@ -129,21 +133,21 @@ typedef struct
   int32_t *pivots;                 /* D_k's row swaps, BS per block row */
 } band;
 
-static double *block(const band *B, int64_t k, int64_t j)
+INLINE double *block(const band *B, int64_t k, int64_t j)
 {
   return B->F + (k * (2 * B->w + 1) + (j - k + B->w)) * BS * BS;
 }
 
-static int64_t lowest(const band *B, int64_t k) { return k > B->w ? k - B->w : 0; }
+INLINE int64_t lowest(const band *B, int64_t k) { return k > B->w ? k - B->w : 0; }
 
-static int64_t highest(const band *B, int64_t k)
+INLINE int64_t highest(const band *B, int64_t k)
 {
   return k + B->w < B->n - 1 ? k + B->w : B->n - 1;
 }
 
 /* Block row k of the BAIJ arrays into the band, the blocks it lacks zeros: 0, or 1 if an
  * entry is not finite. */
-static int load(const band *B, int64_t k)
+INLINE int load(const band *B, int64_t k)
 {
   const int64_t w = B->w, b2 = BS * BS;
   double *row = block(B, k, k - w);
@@ -174,7 +178,7 @@ static int load(const band *B, int64_t k)
 
 /* C_kj -= F_ki F_ij for the blocks j from j0 to j1 of row k: the elimination of row i's
  * unknowns from row k (F_ki its multiplier, F_ij = D_i^-1 A_ij). */
-static void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
+INLINE void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
 {
   const double *restrict L = block(B, k, i);
   for (int64_t j = j0; j <= j1; ++j)
@@ -193,7 +197,7 @@ static void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
 
 /* D_k factorised, and F_kj = D_k^-1 C_kj for j from j0 to j1 (not k): 0, or 1 + the
  * column of a zero pivot. */
-static int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
+INLINE int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
 {
   double *D = block(B, k, k);
   int piv[BS];
@@ -302,7 +306,7 @@ int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int3
 }
 
 /* z -= sum_i F_ki x_i for the i of [i0, i1]. */
-static void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const double *restrict x,
+INLINE void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const double *restrict x,
                      double *restrict z)
 {
   for (int64_t i = i0; i <= i1; ++i)
@@ -320,7 +324,7 @@ static void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const dou
 
 /* x_k = D_k^-1 (x_k - sum_i F_ki x_i) for the i of [i0, i1] and [i2, i3] (the forward solve
  * of row k, x_k holding b_k). */
-static void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2, int64_t i3,
+INLINE void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2, int64_t i3,
                     double *restrict x)
 {
   double z[BS];
@@ -335,7 +339,7 @@ static void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2
 }
 
 /* x_k -= sum_j F_kj x_j for the j of [j0, j1] (the backward solve of row k). */
-static void backward(const band *B, int64_t k, int64_t j0, int64_t j1, double *restrict x)
+INLINE void backward(const band *B, int64_t k, int64_t j0, int64_t j1, double *restrict x)
 {
   for (int64_t j = j0; j <= j1; ++j)
   {
