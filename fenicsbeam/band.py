@@ -70,11 +70,11 @@ MAX_BLOCK = 8
 BAND_NODES = 300
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
-#: are: a thread costs about 30 us to make and join. On block tridiagonal matrices of 8 x 8
-#: blocks, the factorisation took 0.204 instead of 0.294 ms at 300 rows; the solves 0.120
-#: instead of 0.073 ms at 300 rows, as long at 2000 (0.396 and 0.402 ms), 0.845 instead of
-#: 1.169 ms at 4000 (the README's "Both ends of the band at once").
-THREAD_ROWS = {"factor": 300, "solve": 3000}
+#: are: a thread costs about 30 us to make and join. On a 3D P1 beam's Newton matrix
+#: (blocks of 8, ``benchmarks/bench_threads.py``), the factorisation took 0.183 instead of
+#: 0.245 ms at 301 rows, 5.75 instead of 8.10 ms at 10 001; the solves 0.621 instead of
+#: 0.552 ms at 3001 rows, 1.025 instead of 1.183 at 5001, 2.17 instead of 2.54 at 10 001.
+THREAD_ROWS = {"factor": 300, "solve": 4000}
 
 _SOURCE = Path(__file__).with_name("band.c")
 _INT64, _PTR = ctypes.c_int64, ctypes.c_void_p

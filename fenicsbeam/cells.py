@@ -59,11 +59,11 @@ __all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 MIN_CELLS = 300
 
 #: The fewest entities per thread of an integral that is shared between threads, by the
-#: form's rank: a thread costs about 30 us to make and join. On P1 beams in 3D, with 2
-#: threads, the vector's loop took 0.103 instead of 0.086 ms at 300 cells, 0.139 instead of
-#: 0.160 at 600; the "mip" matrix's 0.295 instead of 0.438 at 300 (the README's "Threads in
-#: the cells' loop").
-THREAD_CELLS = {1: 300, 2: 100}
+#: form's rank: a thread costs about 30 us to make and join. On P1 beams in 3D with 2
+#: threads (``benchmarks/bench_threads.py``), the residual's loop took 0.171 instead of
+#: 0.156 ms at 600 cells, 0.217 instead of 0.249 at 1000; the "mip" Newton matrix's 0.311
+#: instead of 0.437 at 300 cells, 0.160 instead of 0.169 at 100.
+THREAD_CELLS = {1: 400, 2: 100}
 
 _SOURCE = Path(__file__).with_name("cells.c")
 _PTR, _I8, _I32, _I64 = ctypes.c_void_p, ctypes.c_int8, ctypes.c_int32, ctypes.c_int64
