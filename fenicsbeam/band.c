@@ -30,7 +30,7 @@
 #define BS BLOCK_SIZE
 
 /* The helpers, inlined into each end's loops: GCC's own choice kept calls, and the one-ended
- * LU took 8.3 instead of 7.7 ms on 10 000 rows of 8, its solves 3.2 instead of 2.75 ms. */
+ * LU and solves were several per cent slower. */
 #define INLINE static inline __attribute__((always_inline))
 
 /* LU of D in place (rows swapped by piv; U's diagonal as reciprocals): 0, or 1 + the column

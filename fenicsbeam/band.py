@@ -28,7 +28,8 @@ block rows, both ends are eliminated at once: the top half of the rows downwards
 bottom half upwards, on a thread each, and the band's w rows between them last (``band.c``):
 the block LU of the rows reordered, a different factor of the same matrix, whose
 elimination also pivots only inside the diagonal blocks. The triangular solves split the
-same way.
+same way. On 10 000 P1 elements the LU then takes 6 ms instead of 8
+(``benchmarks/bench_newton.py``, ``benchmarks/bench_threads.py``).
 
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
 for P1 beams of at least :data:`BAND_NODES` nodes), which recovers what the LU without
@@ -70,7 +71,7 @@ MAX_BLOCK = 8
 BAND_NODES = 300
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
-#: are: a thread costs about 30 us to make and join. On a 3D P1 beam's Newton matrix
+#: are: a thread is made and joined at each call (about 0.07 ms). On a 3D P1 beam's Newton matrix
 #: (blocks of 8, ``benchmarks/bench_threads.py``), the factorisation took 0.183 instead of
 #: 0.245 ms at 301 rows, 5.75 instead of 8.10 ms at 10 001; the solves 0.621 instead of
 #: 0.552 ms at 3001 rows, 1.025 instead of 1.183 at 5001, 2.17 instead of 2.54 at 10 001.

@@ -59,7 +59,7 @@ __all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 MIN_CELLS = 300
 
 #: The fewest entities per thread of an integral that is shared between threads, by the
-#: form's rank: a thread costs about 30 us to make and join. On P1 beams in 3D with 2
+#: form's rank: a thread is made and joined at each call (about 0.07 ms). On P1 beams in 3D with 2
 #: threads (``benchmarks/bench_threads.py``), the residual's loop took 0.171 instead of
 #: 0.156 ms at 600 cells, 0.217 instead of 0.249 at 1000; the "mip" Newton matrix's 0.311
 #: instead of 0.437 at 300 cells, 0.160 instead of 0.169 at 100.
