@@ -54,7 +54,15 @@ import numpy.typing as npt
 
 from fenicsbeam import clib
 
-__all__ = ["BAND_NODES", "MAX_BLOCK", "MAX_WIDTH", "THREAD_ROWS", "BandLU", "bandwidth", "library"]
+__all__ = [
+    "BAND_NODES",
+    "MAX_BLOCK",
+    "MAX_WIDTH",
+    "THREAD_ROWS",
+    "BandLU",
+    "bandwidth",
+    "library",
+]
 
 #: The widest band (blocks on either side of the diagonal) factorised in the band; a
 #: single beam of degree p has about p.
@@ -71,10 +79,12 @@ MAX_BLOCK = 8
 BAND_NODES = 300
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
-#: are: a thread is made and joined at each call (about 0.07 ms). On a 3D P1 beam's Newton matrix
-#: (blocks of 8, ``benchmarks/bench_threads.py``), the factorisation took 0.183 instead of
-#: 0.245 ms at 301 rows, 5.75 instead of 8.10 ms at 10 001; the solves 0.621 instead of
-#: 0.552 ms at 3001 rows, 1.025 instead of 1.183 at 5001, 2.17 instead of 2.54 at 10 001.
+#: are: a thread is made and joined at each call (about 0.07 ms). On a 3D P1 beam's Newton
+#: matrix (blocks of 8, ``benchmarks/bench_threads.py``), the factorisation took 0.183
+#: instead of 0.245 ms at 301 rows, 5.75 instead of 8.10 ms at 10 001; the solves 0.621
+#: instead of 0.552 ms at 3001 rows, 1.025 instead of 1.183 at 5001, 2.17 instead of 2.54
+#: at 10 001 (threaded solves vary from run to run: the README's "Threads in the cells'
+#: loop; both ends of the band at once").
 THREAD_ROWS = {"factor": 300, "solve": 4000}
 
 _SOURCE = Path(__file__).with_name("band.c")

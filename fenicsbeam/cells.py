@@ -59,10 +59,10 @@ __all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 MIN_CELLS = 300
 
 #: The fewest entities per thread of an integral that is shared between threads, by the
-#: form's rank: a thread is made and joined at each call (about 0.07 ms). On P1 beams in 3D with 2
-#: threads (``benchmarks/bench_threads.py``), the residual's loop took 0.171 instead of
-#: 0.156 ms at 600 cells, 0.217 instead of 0.249 at 1000; the "mip" Newton matrix's 0.311
-#: instead of 0.437 at 300 cells, 0.160 instead of 0.169 at 100.
+#: form's rank: a thread is made and joined at each call (about 0.07 ms). On P1 beams in 3D
+#: with 2 threads (``benchmarks/bench_threads.py``), the residual's loop took 0.171 instead
+#: of 0.156 ms at 600 cells, 0.217 instead of 0.249 at 1000; the "mip" Newton matrix's
+#: 0.311 instead of 0.437 at 300 cells, 0.160 instead of 0.169 at 100.
 THREAD_CELLS = {1: 400, 2: 100}
 
 _SOURCE = Path(__file__).with_name("cells.c")
@@ -240,13 +240,13 @@ class CellAssembly:
             g.entities, g.stride = _address(entities), stride
             g.threads = max(1, min(threads, g.n // THREAD_CELLS[a.rank]))
             if g.threads > 1:
-                self._share(g, entities[::stride], stride)
+                self._share(g, entities[::stride])
         self._size = V.dofmap.index_map.size_local * self.bs  # (one process: no ghosts)
         self._pattern: tuple[Any, ...] | None = None
         self._conditions: tuple[int, ...] | None = None
         self._pointer = ctypes.c_void_p()
 
-    def _share(self, g: _Integral, cells: npt.NDArray[np.int32], stride: int) -> None:
+    def _share(self, g: _Integral, cells: npt.NDArray[np.int32]) -> None:
         """Which of ``g``'s blocks its threads share, and the entities that touch them."""
         dofs = self._arguments[cells].astype(np.int64)
         n = int(self._arguments.max()) + 1

@@ -26,7 +26,7 @@ import dolfinx.fem.petsc
 import numpy as np
 import numpy.typing as npt
 
-from fenicsbeam import band, nodal, recipe
+from fenicsbeam import band, clib, nodal, recipe
 from fenicsbeam import jit as jit_forms
 from fenicsbeam.arclength import ArcLength
 from fenicsbeam.assembly import Callbacks, create_matrix
@@ -172,6 +172,7 @@ class Solver:
         comm = problem.beam_mesh.comm
         unknowns: Any = problem.unknowns
         self.linear_solver = self._linear_solver(problem)  # (its SceneError: before compiling)
+        clib.thread_count()  # (a bad $FENICSBEAM_THREADS: its ValueError here, not in a PC)
         # a single block: plain forms, block-sparse (node blocks)
         kind: str | None = "baij" if len(unknowns) == 1 else "mpi"
         if kind == "baij":

@@ -229,3 +229,21 @@ def test_shared_blocks():
     matrix = cells._shared(dofs[:, :, None] * 7 + dofs[:, None, :], 2).reshape(6, 2, 2)
     assert np.flatnonzero(matrix).tolist() == [2 * 4 + 3, 3 * 4 + 0]
     assert cells._shared(dofs, 1).sum() == 0
+
+
+def test_a_bad_thread_count_stops_the_solver(monkeypatch):
+    """``$FENICSBEAM_THREADS`` is read when the solver is made, not first inside a PC."""
+    from fenicsbeam.problem import BeamProblem
+    from fenicsbeam.scene import Beam, Load, Scene, Section, Support
+    from fenicsbeam.solver import Solver
+
+    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
+    scene = Scene(
+        beams=(Beam("b", 4, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
+        supports=(Support("b", "start", "clamp"),),
+        loads=(Load("b", "end", force=(0, 1.0, 0)),),
+    )
+    problem = BeamProblem(scene, MPI.COMM_SELF)
+    monkeypatch.setenv("FENICSBEAM_THREADS", "many")
+    with pytest.raises(ValueError, match="FENICSBEAM_THREADS must be a whole number"):
+        Solver(problem)
