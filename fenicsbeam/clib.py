@@ -1,8 +1,9 @@
-"""fenicsbeam's own C libraries (``band.c``, ``cells.c``): compiled once into a folder, loaded.
+"""fenicsbeam's own C libraries: compiled once into a folder, loaded.
 
-Plain C17 and POSIX threads with no Python or PETSc headers, loaded with :mod:`ctypes`;
-PETSc's functions are called through petsc4py's extension module (:func:`petsc`). The
-threads they may use: :func:`thread_count`.
+``band.c``, ``cells.c`` and the generated wrappers of :mod:`fenicsbeam.nodal`: plain C17
+and POSIX threads with no Python or PETSc headers, loaded with :mod:`ctypes`; PETSc's
+functions are called through petsc4py's extension module (:func:`petsc`). The threads they
+may use: :func:`thread_count`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from pathlib import Path
 from mpi4py import MPI
 from petsc4py import PETSc
 
-__all__ = ["FLAGS", "build", "check", "petsc", "thread_count"]
+__all__ = ["FLAGS", "build", "build_code", "check", "petsc", "thread_count"]
 
 #: The C compiler's flags (with the source's own ``-D`` definitions).
 FLAGS = ("-O3", "-fno-math-errno", "-std=c17", "-fPIC", "-shared", "-pthread")
@@ -38,7 +39,17 @@ def build(source: Path, folder: Path, name: str, defines: Sequence[str] = ()) ->
     Raises:
         RuntimeError: the compiler failed (with its command and its message).
     """
-    code = source.read_bytes()
+    return _build(source.read_bytes(), source, folder, name, defines)
+
+
+def build_code(code: str, folder: Path, name: str) -> Path:
+    """:func:`build` of C source text (generated code), written beside its library first."""
+    return _build(code.encode(), None, folder, name, ())
+
+
+def _build(
+    code: bytes, source: Path | None, folder: Path, name: str, defines: Sequence[str]
+) -> Path:
     compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
     digest = hashlib.sha256(code + repr((compiler, FLAGS)).encode()).hexdigest()[:16]
     target = folder / f"lib{name}_{digest}.so"
@@ -46,6 +57,9 @@ def build(source: Path, folder: Path, name: str, defines: Sequence[str] = ()) ->
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=folder) as tmp:
             built = Path(tmp) / target.name
+            if source is None:
+                source = built.with_suffix(".c")
+                source.write_bytes(code)
             flags = [f"-D{d}" for d in defines]
             command = [*compiler, *FLAGS, *flags, str(source), "-o", str(built)]
             done = subprocess.run([*command, "-lm"], capture_output=True, text=True)

@@ -25,12 +25,8 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
-import shlex
 import shutil
-import subprocess
-import sysconfig
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -46,6 +42,7 @@ import ufl
 from dolfinx.fem import IntegralType
 from dolfinx.fem.forms import form_cpp_class
 
+from . import clib
 from .canonical import Binding, Compiled, FormData, form_data, integration_domains
 
 __all__ = ["chain_rule_forms", "diagonal_blocks", "is_mapped", "shifted_kernels"]
@@ -228,37 +225,22 @@ def _layout(V: Any) -> tuple[int, int]:
     return V.dofmap.dof_layout.num_dofs, V.dofmap.bs
 
 
-def _build(comm: MPI.Comm, root: Path, source: str, prefix: str) -> Path:
-    """A wrappers' shared library (plain C, the same for every problem), built once."""
-    name = prefix + hashlib.sha256(source.encode()).hexdigest()[:16]
-    folder = root / hashlib.sha256(name.encode()).hexdigest()[:2]
-    target = folder / f"{name}.so"
-    error = ""
-    if comm.rank == 0 and not target.exists():
-        folder.mkdir(parents=True, exist_ok=True)
-        c_file = folder / f"{name}.{os.getpid()}.c"
-        c_file.write_text(source)
-        partial = folder / f"{name}.{os.getpid()}.so"
-        compiler = shlex.split(sysconfig.get_config_var("CC") or "cc")
-        command = [
-            *compiler,
-            "-shared",
-            "-fPIC",
-            "-O2",
-            "-std=c17",
-            str(c_file),
-            "-o",
-            str(partial),
-        ]
-        run = subprocess.run(command, capture_output=True)
-        c_file.unlink(missing_ok=True)
-        if run.returncode != 0:
-            error = f"JIT: the C compiler failed ({shlex.join(command)}):\n" + run.stderr.decode()
-        else:
-            os.replace(partial, target)  # atomic: another process sees all or nothing
-    error = comm.bcast(error, root=0)
+def _build(comm: MPI.Comm, root: Path, source: str, name: str) -> Path:
+    """A wrappers' shared library (plain C, the same for every problem), built once.
+
+    Collective: rank 0 compiles (:func:`fenicsbeam.clib.build_code`), and its error is every
+    rank's.
+    """
+    error, target = "", None
+    if comm.rank == 0:
+        try:
+            target = clib.build_code(source, root, name)
+        except RuntimeError as compiler:
+            error = f"JIT: {compiler}"
+    error, target = comm.bcast((error, target), root=0)
     if error:
         raise RuntimeError(error)
+    assert target is not None
     return target
 
 
@@ -310,7 +292,7 @@ def _declare_wrappers(library: ctypes.CDLL) -> None:
     ]  # fmt: skip
 
 
-_LIBRARIES = _Libraries(_library_source, "fenicsbeam_nodal_", SLOTS, _declare_wrappers)
+_LIBRARIES = _Libraries(_library_source, "fenicsbeam_nodal", SLOTS, _declare_wrappers)
 
 #: Shifted kernels per library: few are needed at once (the joints' kernels of a 3D chain's
 #: groups' forms), and 64 compile in 0.15 s where 256 took 0.6 s.
@@ -358,7 +340,7 @@ def _declare_shifts(library: ctypes.CDLL) -> None:
     library.fb_set_shift.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
 
 
-_SHIFTS = _Libraries(_shift_source, "fenicsbeam_shift_", SHIFT_SLOTS, _declare_shifts)
+_SHIFTS = _Libraries(_shift_source, "fenicsbeam_shift", SHIFT_SLOTS, _declare_shifts)
 
 
 def shifted_kernels(

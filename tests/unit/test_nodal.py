@@ -1,6 +1,7 @@
 """The half-angle wrappers (fenicsbeam.nodal): their slots with many problems alive at once,
 and the nodal map's term D that the Newton matrix's wrappers add."""
 
+import ctypes
 import gc
 import sys
 from pathlib import Path
@@ -88,3 +89,17 @@ def test_the_newton_matrix_kernels_add_d(tagged):
     expected = T.T @ M[:, :] @ T + np.diag(D)
     assert np.abs(D).max() > 0.1  # (the boundary's part of D included)
     assert np.allclose(J_x[:, :], expected, rtol=0, atol=1e-13)
+
+
+def test_a_wrappers_library_is_built_once_and_a_failure_says_why(tmp_path):
+    """Generated C through ``clib.build_code``: one library per source; a failure gives the
+    compiler's message and leaves nothing in the folder."""
+    comm = MPI.COMM_SELF
+    good = "int fenicsbeam_test_one(void) { return 1; }\n"
+    first = nodal._build(comm, tmp_path, good, "fenicsbeam_test")
+    assert first.exists() and nodal._build(comm, tmp_path, good, "fenicsbeam_test") == first
+    assert ctypes.CDLL(str(first)).fenicsbeam_test_one() == 1
+    failed = r"(?s)^JIT: .*fenicsbeam_test_\w+\.c .* failed:\n.*error"
+    with pytest.raises(RuntimeError, match=failed):
+        nodal._build(comm, tmp_path, "int broken(void) { return }\n", "fenicsbeam_test")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [first.name]
