@@ -50,7 +50,7 @@ from dolfinx.fem import IntegralType
 
 from fenicsbeam import clib
 
-__all__ = ["MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
+__all__ = ["MAX_THREADS", "MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 
 #: The fewest cells of a form that the loop assembles: its set-up (0.4 ms per form) pays
 #: for itself in about ten Newton iterations at 300 cells (0.3 ms saved per iteration at
@@ -64,6 +64,9 @@ MIN_CELLS = 300
 #: of 0.156 ms at 600 cells, 0.217 instead of 0.249 at 1000; the "mip" Newton matrix's
 #: 0.311 instead of 0.437 at 300 cells, 0.160 instead of 0.169 at 100.
 THREAD_CELLS = {1: 400, 2: 100}
+
+#: The most threads an integral is shared between (``cells.c``'s ``MAX_THREADS``).
+MAX_THREADS = 64
 
 _SOURCE = Path(__file__).with_name("cells.c")
 _PTR, _I8, _I32, _I64 = ctypes.c_void_p, ctypes.c_int8, ctypes.c_int32, ctypes.c_int64
@@ -294,7 +297,8 @@ class CellAssembly:
             from fenicsbeam.solver import cache_dir  # (here: the solver imports this module)
 
             folder = cache_dir()
-        return cls(form, kernels, folder, clib.thread_count() if threads is None else threads)
+        count = clib.thread_count() if threads is None else threads
+        return cls(form, kernels, folder, min(count, MAX_THREADS))
 
     def _update_constants(self) -> None:
         """The constants' values now (a load factor changes between calls)."""

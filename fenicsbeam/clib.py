@@ -85,17 +85,52 @@ def check(error: int, name: str) -> None:
         raise RuntimeError(f"PETSc's {name} failed (error {error})")
 
 
+#: Where Linux's control groups give a CPU quota: v2's ``cpu.max`` ("max" or "quota
+#: period"), v1's quota and period (a quota of -1: none).
+CGROUP_FILES = (
+    Path("/sys/fs/cgroup/cpu.max"),
+    Path("/sys/fs/cgroup/cpu/cpu.cfs_quota_us"),
+    Path("/sys/fs/cgroup/cpu/cpu.cfs_period_us"),
+)
+
+
+@functools.cache
+def _cpu_quota() -> int | None:
+    """The CPUs a control group's quota allows (rounded up), ``None`` without a quota.
+
+    A container's ``docker run --cpus=N`` sets one; ``os.sched_getaffinity`` still counts
+    every core of the host. Read once per process.
+    """
+    v2, quota_v1, period_v1 = CGROUP_FILES
+    try:
+        if v2.exists():
+            quota, period = v2.read_text().split()[:2]
+        elif quota_v1.exists() and period_v1.exists():
+            quota, period = quota_v1.read_text().strip(), period_v1.read_text().strip()
+        else:
+            return None
+        if quota in ("max", "-1"):
+            return None
+        return max(1, -(-int(quota) // int(period)))
+    except (OSError, ValueError):
+        return None
+
+
 def thread_count() -> int:
     """How many threads the C loops may use (1: none): the cells' and the band's.
 
     ``$FENICSBEAM_THREADS`` (a whole number from 1), or, without it, the cores this process
-    may run on (``os.sched_getaffinity``, else ``os.cpu_count()``) shared among MPI's
+    may run on (``os.sched_getaffinity``, else ``os.cpu_count()``; no more than a control
+    group's CPU quota allows, as in a container run with ``--cpus``) shared among MPI's
     processes: all of them for one process, one each for ``mpiexec -n 2`` on 2 cores.
     """
     value = os.environ.get("FENICSBEAM_THREADS")
     if value is None:
         affinity = getattr(os, "sched_getaffinity", None)
         cores = len(affinity(0)) if affinity is not None else os.cpu_count() or 1
+        quota = _cpu_quota()
+        if quota is not None:
+            cores = min(cores, quota)
         return max(1, cores // MPI.COMM_WORLD.size)
     try:
         count = int(value)

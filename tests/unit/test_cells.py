@@ -86,6 +86,20 @@ def _threaded(form, threads: int, monkeypatch) -> CellAssembly:
     return loop
 
 
+def test_at_most_max_threads(setting, monkeypatch):
+    """More threads asked for than ``cells.c`` makes: ``MAX_THREADS``, the same vector."""
+    F, _ = setting["forms"]
+    monkeypatch.setattr(cells, "THREAD_CELLS", {1: 1, 2: 1})
+    monkeypatch.setattr(cells, "MAX_THREADS", 2)
+    loop = CellAssembly.of(F, min_cells=1, threads=5)
+    assert max(g.threads for g in loop._integrals) == 2
+    ours = dolfinx.fem.petsc.assemble_vector(F)
+    expected = ours.array.copy()
+    ours.set(np.nan)
+    loop.vector(ours)
+    assert np.array_equal(ours.array, expected)
+
+
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_the_vector_is_dolfinx_s(setting, threads, monkeypatch):
     """Two cell integrals (3 and 4 cells) and an end's, a DG0, a P1 and a P2 coefficient, a
@@ -207,8 +221,9 @@ def test_what_it_does_not_take(setting):
     assert len(packed) == len(loop._integrals)
 
 
-def test_threads(monkeypatch):
-    """``$FENICSBEAM_THREADS``, or the cores shared among MPI's processes; bad values named."""
+def test_threads(monkeypatch, tmp_path):
+    """``$FENICSBEAM_THREADS``, or the cores (no more than a control group's CPU quota)
+    shared among MPI's processes; bad values named."""
     monkeypatch.setenv("FENICSBEAM_THREADS", "3")
     assert clib.thread_count() == 3
     for bad in ("0", "-1", "two", "1.5"):
@@ -217,7 +232,27 @@ def test_threads(monkeypatch):
             clib.thread_count()
     monkeypatch.delenv("FENICSBEAM_THREADS")
     monkeypatch.setattr(clib.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
-    assert clib.thread_count() == 4 // MPI.COMM_WORLD.size
+    monkeypatch.setattr(clib, "CGROUP_FILES", (tmp_path / "v2", tmp_path / "q", tmp_path / "p"))
+
+    def count() -> int:
+        clib._cpu_quota.cache_clear()  # (read once per process)
+        return clib.thread_count()
+
+    assert count() == 4 // MPI.COMM_WORLD.size  # (no control group's files)
+    (tmp_path / "q").write_text("-1\n")
+    (tmp_path / "p").write_text("100000\n")
+    assert count() == 4 // MPI.COMM_WORLD.size  # (v1, no quota)
+    (tmp_path / "q").write_text("150000\n")
+    assert count() == max(1, 2 // MPI.COMM_WORLD.size)  # (v1: 1.5 CPUs)
+    (tmp_path / "v2").write_text("max 100000\n")
+    assert count() == 4 // MPI.COMM_WORLD.size  # (v2 first: no quota)
+    (tmp_path / "v2").write_text("100000 100000\n")
+    assert count() == 1  # (docker run --cpus=1)
+    (tmp_path / "v2").write_text("900000 100000\n")
+    assert count() == 4 // MPI.COMM_WORLD.size  # (a quota above the cores)
+    (tmp_path / "v2").write_text("garbage\n")
+    assert count() == 4 // MPI.COMM_WORLD.size
+    clib._cpu_quota.cache_clear()  # (the machine's own for the tests after)
 
 
 def test_shared_blocks():
