@@ -25,41 +25,17 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import math
-import time
-from collections.abc import Callable
 
 from mpi4py import MPI
 from petsc4py import PETSc
 
 import numpy as np
+from bench_newton import beam, timed
 
 import fenicsbeam  # noqa: F401
 from fenicsbeam import band, cells, clib
 from fenicsbeam.problem import BeamProblem
-from fenicsbeam.scene import Beam, Load, Scene, Section, SolverOptions, Support
 from fenicsbeam.solver import Solver, cache_dir
-
-
-def beam(n: int) -> Scene:
-    """``bench_newton.py``'s beam: the band's LU, the "mip" tangent."""
-    section = Section(EA=1e4, GA1=1e4, GA2=1e4, GJ=1.0, EI1=1.0, EI2=1.0)
-    return Scene(
-        beams=(Beam("b", n, (0.0, 0, 0), section, end=(1.0, 0, 0)),),
-        supports=(Support("b", "start", "clamp"),),
-        loads=(Load("b", "end", force=(0, 2.0, 0.3)),),
-        solver=SolverOptions(degree=1, steps=1, linear_solver="band"),
-    )
-
-
-def timed(f: Callable[[], object], repeat: int) -> float:
-    """Best wall time of ``repeat`` calls, in ms."""
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t0)
-    return 1e3 * best
 
 
 def loops(solver: Solver, repeat: int) -> list[float]:
@@ -134,7 +110,7 @@ def main(sizes: list[int], repeat: int) -> None:
     print(header)
     print("| --- " * header.count("|", 1) + "|")
     for n in sizes:
-        solver = Solver(BeamProblem(beam(n), MPI.COMM_SELF))
+        solver = Solver(BeamProblem(beam(n, "band"), MPI.COMM_SELF))
         solver.problem.set_load_factor(1.0)
         x, A = solver._nlp.x, solver._nlp.A
         solver.snes.computeJacobian(x, A)
