@@ -136,6 +136,22 @@ def _check(args: argparse.Namespace) -> int:
     return code
 
 
+def _environment() -> str | None:
+    """What is wrong with fenicsbeam's environment variables, ``None`` if nothing.
+
+    ``FENICSBEAM_THREADS``, ``FENICSBEAM_JIT_PROCESSES``, ``FENICSBEAM_RECIPES``: each rank
+    reads its own (not collective), as the solver would later.
+    """
+    from fenicsbeam import clib, jit, recipe
+
+    for read in (clib.thread_count, jit.generators, recipe.mode):
+        try:
+            read()
+        except ValueError as e:
+            return str(e)
+    return None
+
+
 def _solve(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
@@ -146,6 +162,8 @@ def _solve(args: argparse.Namespace) -> int:
             scenes.append(load_scene(path, comm=comm))
     except SceneError as e:
         return _error(str(e)) if comm.rank == 0 else 2
+    if (bad := _environment()) is not None:
+        return _error(bad) if comm.rank == 0 else 2
 
     from fenicsbeam.output import field_formats
 

@@ -52,6 +52,23 @@ def test_unknown_key_is_a_clear_error(tmp_path):
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("FENICSBEAM_THREADS", "0"),
+        ("FENICSBEAM_JIT_PROCESSES", "all"),
+        ("FENICSBEAM_RECIPES", "no"),
+    ],
+)
+def test_a_bad_environment_variable_is_a_clear_error(tmp_path, monkeypatch, name, value):
+    """Named on one line, exit 2, before anything is solved or written."""
+    monkeypatch.setenv(name, value)
+    result = run("solve", str(MESHES / "bend45.toml"), "--output", "out", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.startswith(f"error: {name}") and len(result.stderr.splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
 def test_failed_solve_exits_nonzero_and_says_why(tmp_path):
     text = (MESHES / "bend45.toml").read_text().replace("steps = 12", "steps = 1\nmax_cuts = 0")
     text = text.replace("force = [0, 0, 600]", "force = [0, 0, 60000]")
