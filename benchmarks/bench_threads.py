@@ -76,13 +76,13 @@ def lus(A: PETSc.Mat, repeat: int) -> list[float]:
             shape = (n, w, split, threads)
 
             def factor() -> None:
-                code = lib.band_factor(*shape, ia.ctypes.data, ja.ctypes.data, values,  # noqa: B023
-                                       F.ctypes.data, pivots.ctypes.data)  # fmt: skip
+                code = lib.band_factor(*shape, None, None, ia.ctypes.data, ja.ctypes.data,  # noqa: B023
+                                       values, F.ctypes.data, pivots.ctypes.data)  # fmt: skip
                 assert code == 0
 
             def solve() -> None:
-                lib.band_solve(*shape, F.ctypes.data, pivots.ctypes.data, rhs.ctypes.data,  # noqa: B023
-                               x.ctypes.data)  # fmt: skip
+                lib.band_solve(*shape, None, F.ctypes.data, pivots.ctypes.data,  # noqa: B023
+                               rhs.ctypes.data, x.ctypes.data, None)  # fmt: skip
 
             times += [timed(factor, repeat), timed(solve, repeat)]
             solutions.append(x.copy())

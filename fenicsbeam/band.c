@@ -131,6 +131,8 @@ typedef struct
   const double *a;                 /* its values (blocks column major) */
   double *F;                       /* the factor, band storage */
   int32_t *pivots;                 /* D_k's row swaps, BS per block row */
+  const int32_t *perm, *inv;       /* row k of the band is the matrix's perm[k], its block
+                                      column j the band's inv[j] (NULL: the same) */
 } band;
 
 INLINE double *block(const band *B, int64_t k, int64_t j)
@@ -149,16 +151,21 @@ INLINE int64_t highest(const band *B, int64_t k)
  * entry is not finite. */
 INLINE int load(const band *B, int64_t k)
 {
-  const int64_t w = B->w, b2 = BS * BS;
+  const int64_t w = B->w, b2 = BS * BS, source = B->perm ? B->perm[k] : k;
   double *row = block(B, k, k - w);
   double finite[BS] = {0.0}; /* sums of 0 v: 0, or NaN for an infinite or NaN entry */
   int64_t next = k - w;      /* the first block of the row not yet written */
-  for (int32_t e = B->ia[k]; e < B->ia[k + 1]; ++e)
+  if (B->perm) /* (its blocks' columns out of order: the row zeroed first) */
   {
-    const int64_t j = B->ja[e];
+    memset(row, 0, (size_t)((2 * w + 1) * b2) * sizeof(double));
+    next = k + w + 1;
+  }
+  for (int32_t e = B->ia[source]; e < B->ia[source + 1]; ++e)
+  {
+    const int64_t j = B->inv ? B->inv[B->ja[e]] : B->ja[e];
     if (j > next)
       memset(row + (next - k + w) * b2, 0, (size_t)((j - next) * b2) * sizeof(double));
-    next = j + 1;
+    next = j + 1 > next ? j + 1 : next;
     double *restrict blk = row + (j - k + w) * b2;
     const double *restrict src = B->a + (int64_t)e * b2;
     for (int c = 0; c < BS; ++c)
@@ -282,16 +289,17 @@ static void *bottom_job(void *argument)
   return 0;
 }
 
-/* The block rows of the BAIJ arrays (ia, ja; blocks column major) into the band storage F,
- * and their LU in place, split at m (0 <= m <= n; m = n: one end), the bottom on a second
- * thread if threads > 1. Returns 0, or 1 + the first unknown of a row with a
+/* The block rows of the BAIJ arrays (ia, ja; blocks column major), permuted by perm (row k
+ * of the band the matrix's block row perm[k], its columns likewise, inv the inverse; NULL:
+ * none), into the band storage F, and their LU in place, split at m (0 <= m <= n; m = n:
+ * one end), the bottom on a second thread if threads > 1. Returns 0, or 1 + the first unknown of a row with a
  * zero pivot or an entry that is not finite (the first found: the lower of the two ends',
  * else the separator's). */
-int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *restrict ia,
-                    const int32_t *restrict ja, const double *restrict a, double *restrict F,
-                    int32_t *restrict pivots)
+int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *perm,
+                    const int32_t *inv, const int32_t *restrict ia, const int32_t *restrict ja,
+                    const double *restrict a, double *restrict F, int32_t *restrict pivots)
 {
-  const band B = {n, w, m < n ? m : n, ia, ja, a, F, pivots};
+  const band B = {n, w, m < n ? m : n, ia, ja, a, F, pivots, perm, inv};
   job lower = {&B, 0};
   pthread_t id;
   const int parallel = B.m < n && threads > 1 && pthread_create(&id, 0, bottom_job, &lower) == 0;
@@ -401,17 +409,27 @@ static void ends(const band *B, int pass, int64_t threads, double *x)
     bottom_half(&h);
 }
 
-/* x = A^-1 b from the LU of band_factor (the same n, w, m). */
-void band_solve(int64_t n, int64_t w, int64_t m, int64_t threads, const double *restrict F,
-                const int32_t *restrict pivots, const double *restrict b, double *restrict x)
+/* x = A^-1 b from the LU of band_factor (the same n, w, m, perm); with a perm, in work
+ * (n BS values) first. */
+void band_solve(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *perm,
+                const double *restrict F, const int32_t *restrict pivots,
+                const double *restrict b, double *restrict x, double *restrict work)
 {
-  const band B = {n, w, m < n ? m : n, 0, 0, 0, (double *)F, (int32_t *)pivots};
+  const band B = {n, w, m < n ? m : n, 0, 0, 0, (double *)F, (int32_t *)pivots, perm, 0};
   const int64_t s = B.m + w < n ? B.m + w : n;
-  memcpy(x, b, (size_t)(n * BS) * sizeof(double));
-  ends(&B, 0, threads, x);
+  double *y = perm ? work : x;
+  if (perm)
+    for (int64_t k = 0; k < n; ++k)
+      memcpy(y + k * BS, b + (int64_t)perm[k] * BS, BS * sizeof(double));
+  else
+    memcpy(y, b, (size_t)(n * BS) * sizeof(double));
+  ends(&B, 0, threads, y);
   for (int64_t k = B.m; k < s; ++k) /* the top's and the separator's terms, the bottom's */
-    forward(&B, k, lowest(&B, k), k - 1, s, highest(&B, k), x);
+    forward(&B, k, lowest(&B, k), k - 1, s, highest(&B, k), y);
   for (int64_t k = s - 1; k >= B.m; --k)
-    backward(&B, k, k + 1, s - 1, x);
-  ends(&B, 1, threads, x);
+    backward(&B, k, k + 1, s - 1, y);
+  ends(&B, 1, threads, y);
+  if (perm)
+    for (int64_t k = 0; k < n; ++k)
+      memcpy(x + (int64_t)perm[k] * BS, y + k * BS, BS * sizeof(double));
 }

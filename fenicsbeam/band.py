@@ -71,11 +71,14 @@ MAX_WIDTH = 8
 #: The largest node block (3D: 8 unknowns per node).
 MAX_BLOCK = 8
 
-#: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
-#: the band's LU: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
+#: The fewest nodes of a single group of beams on which the ``"auto"`` linear solver takes
+#: the band's LU. P1: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
 #: elements and faster from 300 on (0.24 against 0.34 ms at 300, 7.9 against 14.7 ms at
-#: 10 000: ``benchmarks/bench_newton.py``). With P2 or P3 (a band of 3 or 5 blocks in DOLFINx's
-#: numbering, which it fills) PETSc's sparse block LU is faster (``--degree 2``, ``3``).
+#: 10 000, one thread: ``benchmarks/bench_newton.py``). P2 and P3, only with two threads:
+#: in the nodes' reverse Cuthill-McKee order a band of 2 and 3 blocks (3 and 5 in DOLFINx's),
+#: whose two-ended LU took 0.66 against PETSc's 0.99 ms at 300 P2 elements, 11.7 against
+#: 20.3 ms at 5000; 1.57 against 2.07 and 28.7 against 41.3 ms with P3 (on one thread
+#: PETSc's sparse block LU is the faster: ``--degree 2``, ``--degree 3``).
 BAND_NODES = 300
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
@@ -90,6 +93,7 @@ THREAD_ROWS = {"factor": 300, "solve": 4000}
 _SOURCE = Path(__file__).with_name("band.c")
 _INT64, _PTR = ctypes.c_int64, ctypes.c_void_p
 _ZERO_PIVOT: Any = PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT
+_RCM: Any = PETSc.Mat.OrderingType.RCM
 
 
 @functools.cache
@@ -103,9 +107,9 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
     target = clib.build(_SOURCE, folder, f"fenicsbeam_band{bs}", [f"BLOCK_SIZE={bs}"])
     lib = ctypes.CDLL(str(target))
     lib.band_factor.restype = _INT64
-    lib.band_factor.argtypes = [_INT64, _INT64, _INT64, _INT64, _PTR, _PTR, _PTR, _PTR, _PTR]
+    lib.band_factor.argtypes = [_INT64] * 4 + [_PTR] * 7
     lib.band_solve.restype = None
-    lib.band_solve.argtypes = [_INT64, _INT64, _INT64, _INT64, _PTR, _PTR, _PTR, _PTR]
+    lib.band_solve.argtypes = [_INT64] * 4 + [_PTR] * 6
     return lib
 
 
@@ -165,6 +169,11 @@ class BandLU:
         self.bs = A.getBlockSize()
         self.n = len(ia) - 1
         self.width = bandwidth(ia, ja)
+        # the band's row k is the matrix's block row perm[k] (None: the matrix's order)
+        self.perm: npt.NDArray[np.int32] | None = None
+        self.inv: npt.NDArray[np.int32] | None = None
+        if self.width > 1 and A.getType() == PETSc.Mat.Type.SEQBAIJ:
+            self._reorder(A, ia, ja)
         if A.getType() != PETSc.Mat.Type.SEQBAIJ or self.width > MAX_WIDTH or self.bs > MAX_BLOCK:
             self._fallback = PETSc.PC().create(pc.getComm())
             self._fallback.setType("lu")
@@ -189,9 +198,29 @@ class BandLU:
         self.ja = np.ascontiguousarray(ja, dtype=np.int32)
         self.F = np.empty(self.n * (2 * self.width + 1) * self.bs**2)
         self.pivots = np.empty(self.n * self.bs, dtype=np.int32)
-        self._pattern_arrays = (self.ia.ctypes.data, self.ja.ctypes.data)
+        self.work = np.empty(self.n * self.bs if self.perm is not None else 0)
+        perm = None if self.perm is None else self.perm.ctypes.data
+        inv = None if self.inv is None else self.inv.ctypes.data
+        self._pattern_arrays = (perm, inv, self.ia.ctypes.data, self.ja.ctypes.data)
         self._factor_arrays = (self.F.ctypes.data, self.pivots.ctypes.data)
+        self._perm_address = perm
         self._values, self._b, self._x = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.c_void_p()
+
+    def _reorder(self, A: PETSc.Mat, ia: npt.NDArray[Any], ja: npt.NDArray[Any]) -> None:
+        """The nodes in PETSc's reverse Cuthill-McKee order, if that narrows the band.
+
+        DOLFINx numbers a P2 or P3 beam's nodes in a band of 3 or 5 blocks; along the beam
+        they lie in a band of 2 or 3 (``MatGetOrdering`` of the block graph).
+        """
+        rows, _ = A.getOrdering(_RCM)
+        perm = np.ascontiguousarray(rows.getIndices(), dtype=np.int32)
+        rows.destroy()
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm), dtype=np.int32)
+        each = np.repeat(np.arange(self.n), np.diff(ia))
+        width = int(np.abs(inv[each] - inv[ja]).max(initial=0))
+        if width < self.width:
+            self.perm, self.inv, self.width = perm, inv, width
 
     def apply(self, pc: PETSc.PC, x: PETSc.Vec, y: PETSc.Vec) -> None:
         """``y = A^-1 x`` from the factorisation."""
@@ -206,7 +235,10 @@ class BandLU:
         vx, vy = ctypes.c_void_p(x.handle), ctypes.c_void_p(y.handle)
         clib.check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
         clib.check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
-        self._lib.band_solve(*self._solve_shape, *self._factor_arrays, b, out)
+        self._lib.band_solve(
+            *self._solve_shape, self._perm_address, *self._factor_arrays, b, out,
+            self.work.ctypes.data,
+        )  # fmt: skip
         clib.check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
         clib.check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
@@ -219,6 +251,7 @@ class BandLU:
         else:
             n, _, split, _ = self._shape
             ends = f", both ends at once (split at row {split})" if split < n else ""
+            ends += ", the nodes in reverse Cuthill-McKee order" if self.perm is not None else ""
             viewer.printfASCII(
                 f"  the band's block LU: {self.n} block rows of {self.bs}, a band of "
                 f"{self.width} blocks on either side{ends}\n"

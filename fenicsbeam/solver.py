@@ -432,10 +432,15 @@ class Solver:
         if choice == "auto":
             if not serial or len(problem.unknowns) > 1:
                 return "mumps"
-            # the band's LU is faster on long P1 beams (block tridiagonal), PETSc's elsewhere
+            # the band's LU is faster on long P1 beams (block tridiagonal), and on long P2 and
+            # P3 beams (their nodes in RCM order: a band of 2 or 3) with two threads; PETSc's
+            # elsewhere (band.py's BAND_NODES)
             scene = problem.scene
-            nodes = sum(b.elements for b in scene.beams) + len(scene.beams)
-            return "band" if scene.solver.degree == 1 and nodes >= band.BAND_NODES else "petsc"
+            degree = scene.solver.degree
+            nodes = degree * sum(b.elements for b in scene.beams) + len(scene.beams)
+            if nodes >= band.BAND_NODES and (degree == 1 or clib.thread_count() > 1):
+                return "band"
+            return "petsc"
         if choice in ("band", "petsc") and not serial:
             where = problem.scene.locate("solver", "linear_solver")
             raise SceneError(

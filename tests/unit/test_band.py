@@ -92,10 +92,11 @@ def _factor_and_solve(folder, A: np.ndarray, bs: int, split: int, threads: int, 
     pivots = np.zeros(n * bs, np.int32)
     lib = band.library(folder, bs)
     shape = (n, width, split, threads)
-    code = lib.band_factor(*shape, ia.ctypes.data, ja.ctypes.data, values.ctypes.data,
-                           F.ctypes.data, pivots.ctypes.data)  # fmt: skip
+    code = lib.band_factor(*shape, None, None, ia.ctypes.data, ja.ctypes.data,
+                           values.ctypes.data, F.ctypes.data, pivots.ctypes.data)  # fmt: skip
     x = np.full(n * bs, np.nan)
-    lib.band_solve(*shape, F.ctypes.data, pivots.ctypes.data, b.ctypes.data, x.ctypes.data)
+    lib.band_solve(*shape, None, F.ctypes.data, pivots.ctypes.data, b.ctypes.data,
+                   x.ctypes.data, None)  # fmt: skip
     return code, x
 
 
@@ -221,11 +222,12 @@ def test_a_non_finite_entry_fails_the_factorisation(folder):
 
 
 def test_a_wide_matrix_goes_to_petscs_lu(folder):
-    """Blocks farther than MAX_WIDTH from the diagonal: PETSc's block LU, the same answer."""
+    """Blocks farther than MAX_WIDTH from the diagonal in any order (the first node coupled
+    to every other): PETSc's block LU, the same answer."""
     n, bs = 30, 3
     A = banded(n, bs, 1)
-    A[:bs, -bs:] = 0.01 * np.eye(bs)  # a corner block: bandwidth n - 1
-    A[-bs:, :bs] = 0.01 * np.eye(bs)
+    A[:bs, bs:] = 0.01  # an arrow: a band of n / 2 blocks at least in any order
+    A[bs:, :bs] = 0.01
     M = baij(A, bs)
     ia, ja = M.getRowIJ(symmetric=False, compressed=True)
     assert bandwidth(ia, ja) == n - 1 > MAX_WIDTH
@@ -235,6 +237,35 @@ def test_a_wide_matrix_goes_to_petscs_lu(folder):
     ksp.solve(PETSc.Vec().createWithArray(b), x)
     assert ksp.getPC().getPythonContext()._fallback is not None
     assert np.abs(x.array - np.linalg.solve(A, b)).max() < 1e-12
+
+
+@pytest.mark.parametrize(("bs", "width"), [(8, 2), (3, 3)])
+def test_nodes_out_of_order_are_put_in_a_band(folder, bs, width):
+    """A banded matrix with its nodes shuffled (a band of nearly n blocks), and a ring (the
+    last node coupled to the first): reordered by reverse Cuthill-McKee into a band of at
+    most 2 width blocks, solved as the dense LU does; again after new values."""
+    n = 40
+    A = banded(n, bs, width, seed=11)
+    shuffle = np.random.default_rng(12).permutation(n)
+    dofs = (shuffle[:, None] * bs + np.arange(bs)).ravel()
+    ring = banded(n, bs, 1, seed=13)
+    ring[:bs, -bs:] = ring[-bs:, :bs] = 0.01 * np.eye(bs)
+    for matrix, at_most in ((A[np.ix_(dofs, dofs)], 2 * width), (ring, 2)):
+        M = baij(matrix, bs)
+        ia, ja = M.getRowIJ(symmetric=False, compressed=True)
+        assert bandwidth(ia, ja) > MAX_WIDTH
+        ksp = solver(M, folder)
+        b = np.random.default_rng(14).uniform(-1, 1, n * bs)
+        x = M.createVecRight()
+        for scale in (1.0, 2.0):
+            ksp.solve(PETSc.Vec().createWithArray(b), x)
+            expected = np.linalg.solve(scale * matrix, b)
+            assert np.abs(x.array - expected).max() < 1e-12 * np.abs(expected).max()
+            M.scale(2.0)
+            ksp.setOperators(M)
+        context = ksp.getPC().getPythonContext()
+        assert context._fallback is None and context.perm is not None
+        assert context.width <= at_most
 
 
 def test_the_library_is_compiled_once_into_its_folder(tmp_path):

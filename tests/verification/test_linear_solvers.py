@@ -62,6 +62,24 @@ def test_the_band_and_the_cells_on_two_threads_solve_as_on_one(monkeypatch):
 
 
 @serial
+@pytest.mark.parametrize("degree", [2, 3])
+def test_long_p2_p3_beams_take_the_band_in_rcm_order(monkeypatch, degree):
+    """On two threads: the nodes reordered into a band of ``degree`` blocks, the tip of
+    MUMPS' solve to 1e-9."""
+    monkeypatch.setenv("FENICSBEAM_THREADS", "2")
+    scene = bend45(P=600.0, elements=BAND_NODES // degree + 1, degree=degree, steps=2)
+    solver = Solver(BeamProblem(scene))
+    assert solver.linear_solver == "band"
+    assert solver.solve().converged
+    context = solver.snes.getKSP().getPC().getPythonContext()
+    assert context.perm is not None and context.width == degree
+    assert context._shape[2] < context.n  # (both ends at once)
+    tip = solver.problem.end_state("bend", "end")[0]
+    mumps = solve(with_solver(scene, "mumps"))[0].end_state("bend", "end")[0]
+    assert np.linalg.norm(tip - mumps) < 1e-9
+
+
+@serial
 def test_auto_picks_petscs_lu_for_one_beam_and_can_switch():
     problem = BeamProblem(bend45(P=600.0, elements=8))
     solver = Solver(problem)
@@ -74,10 +92,15 @@ def test_auto_picks_petscs_lu_for_one_beam_and_can_switch():
 
 
 @serial
-@pytest.mark.parametrize(("elements", "degree", "expected"), [
-    (BAND_NODES - 1, 1, "band"), (BAND_NODES - 2, 1, "petsc"), (BAND_NODES, 2, "petsc"),
+@pytest.mark.parametrize(("elements", "degree", "threads", "expected"), [
+    (BAND_NODES - 1, 1, "1", "band"), (BAND_NODES - 2, 1, "2", "petsc"),
+    (BAND_NODES // 2, 2, "2", "band"), (BAND_NODES // 2 - 1, 2, "2", "petsc"),
+    (BAND_NODES // 3 + 1, 3, "2", "band"), (BAND_NODES, 2, "1", "petsc"),
+    (BAND_NODES, 3, "1", "petsc"),
 ])  # fmt: skip
-def test_auto_picks_the_band_for_a_long_p1_beam(elements, degree, expected):
+def test_auto_picks_the_band_for_a_long_beam(elements, degree, threads, expected, monkeypatch):
+    """P1 from BAND_NODES nodes; P2 and P3 from as many with two threads, never on one."""
+    monkeypatch.setenv("FENICSBEAM_THREADS", threads)
     scene = bend45(P=600.0, elements=elements)
     scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, degree=degree))
     solver = Solver(BeamProblem(scene))
