@@ -31,8 +31,12 @@ elimination also pivots only inside the diagonal blocks. The triangular solves s
 same way. On 10 000 P1 elements the LU then takes 6 ms instead of 8
 (``benchmarks/bench_newton.py``, ``benchmarks/bench_threads.py``).
 
+A P2 or P3 beam's nodes, in a band of 3 or 5 blocks in DOLFINx's numbering, are put in
+PETSc's reverse Cuthill-McKee order, a band of 2 or 3 (:meth:`BandLU._reorder`).
+
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
-for P1 beams of at least :data:`BAND_NODES` nodes), which recovers what the LU without
+for single groups of at least :data:`BAND_NODES` nodes: of P1 beams, and of P2 and P3 ones
+with two threads), which recovers what the LU without
 pivoting across blocks loses (EA/EI of 1e11). A zero or non-finite pivot, or an entry that
 is not finite, fails the factorisation as PETSc's does (``PC`` failed reason
 ``FACTOR_NUMERIC_ZEROPIVOT``, the solve's output infinite), and the solver falls back on
