@@ -207,7 +207,8 @@ class BandLU:
         inv = None if self.inv is None else self.inv.ctypes.data
         self._pattern_arrays = (perm, inv, self.ia.ctypes.data, self.ja.ctypes.data)
         self._factor_arrays = (self.F.ctypes.data, self.pivots.ctypes.data)
-        self._perm_address = perm
+        self._solve_arrays = (perm, *self._factor_arrays)
+        self._work = None if perm is None else self.work.ctypes.data
         self._values, self._b, self._x = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.c_void_p()
 
     def _reorder(self, A: PETSc.Mat, ia: npt.NDArray[Any], ja: npt.NDArray[Any]) -> None:
@@ -239,10 +240,7 @@ class BandLU:
         vx, vy = ctypes.c_void_p(x.handle), ctypes.c_void_p(y.handle)
         clib.check(petsc.VecGetArrayRead(vx, ctypes.byref(b)), "VecGetArrayRead")
         clib.check(petsc.VecGetArrayWrite(vy, ctypes.byref(out)), "VecGetArrayWrite")
-        self._lib.band_solve(
-            *self._solve_shape, self._perm_address, *self._factor_arrays, b, out,
-            self.work.ctypes.data,
-        )  # fmt: skip
+        self._lib.band_solve(*self._solve_shape, *self._solve_arrays, b, out, self._work)
         clib.check(petsc.VecRestoreArrayWrite(vy, ctypes.byref(out)), "VecRestoreArrayWrite")
         clib.check(petsc.VecRestoreArrayRead(vx, ctypes.byref(b)), "VecRestoreArrayRead")
 
