@@ -35,13 +35,13 @@ A P2 or P3 beam's nodes, in a band of 3 or 5 blocks in DOLFINx's numbering, are 
 PETSc's reverse Cuthill-McKee order, a band of 2 or 3 (:meth:`BandLU._reorder`).
 
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
-for single groups of at least :data:`BAND_NODES` nodes: of P1 beams, and of P2 and P3 ones
-with two threads), which recovers what the LU without
-pivoting across blocks loses (EA/EI of 1e11). A zero or non-finite pivot, or an entry that
-is not finite, fails the factorisation as PETSc's does (``PC`` failed reason
+for single groups of at least :data:`BAND_NODES` nodes of P1 beams, and of
+:data:`WIDE_BAND_NODES` nodes of 3D P2 and P3 ones with two threads), which recovers what
+the LU without pivoting across blocks loses (EA/EI of 1e11). A zero or non-finite pivot, or
+an entry that is not finite, fails the factorisation as PETSc's does (``PC`` failed reason
 ``FACTOR_NUMERIC_ZEROPIVOT``, the solve's output infinite), and the solver falls back on
-MUMPS. A matrix whose band is wider than :data:`MAX_WIDTH` blocks (not a single group's) is
-handed to PETSc's block LU.
+MUMPS. A matrix whose band is wider than :data:`MAX_WIDTH` blocks (not a single group's),
+even in reverse Cuthill-McKee order, is handed to PETSc's block LU.
 """
 
 from __future__ import annotations
@@ -63,6 +63,7 @@ __all__ = [
     "MAX_BLOCK",
     "MAX_WIDTH",
     "THREAD_ROWS",
+    "WIDE_BAND_NODES",
     "BandLU",
     "bandwidth",
     "library",
@@ -75,15 +76,20 @@ MAX_WIDTH = 8
 #: The largest node block (3D: 8 unknowns per node).
 MAX_BLOCK = 8
 
-#: The fewest nodes of a single group of beams on which the ``"auto"`` linear solver takes
-#: the band's LU. P1: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
+#: The fewest nodes of a single group of P1 beams on which the ``"auto"`` linear solver takes
+#: the band's LU: a block tridiagonal matrix, whose band LU is as fast as PETSc's at 100
 #: elements and faster from 300 on (0.24 against 0.34 ms at 300, 7.9 against 14.7 ms at
-#: 10 000, one thread: ``benchmarks/bench_newton.py``). P2 and P3, only with two threads:
-#: in the nodes' reverse Cuthill-McKee order a band of 2 and 3 blocks (3 and 5 in DOLFINx's),
-#: whose two-ended LU took 0.66 against PETSc's 0.99 ms at 300 P2 elements, 11.7 against
-#: 20.3 ms at 5000; 1.57 against 2.07 and 28.7 against 41.3 ms with P3 (on one thread
-#: PETSc's sparse block LU is the faster: ``--degree 2``, ``--degree 3``).
+#: 10 000, one thread: ``benchmarks/bench_newton.py``).
 BAND_NODES = 300
+
+#: The same for a single 3D group of P2 or P3 beams (node blocks of 8), only with two
+#: threads: in the nodes' reverse Cuthill-McKee order a band of 2 and 3 blocks (3 and 5 in
+#: DOLFINx's), whose two-ended LU and solves took 3.6 against PETSc's 4.9 ms at 1000 P2
+#: elements (2001 nodes), 18.5 against 26.0 at 5000; 8.6 against 10.2 and 52.5 against 61.6
+#: ms with P3 (``bench_newton.py --degree 2``, ``--degree 3``). At 513 nodes (the P2 bend of
+#: 256 elements, ``bench_work_precision.py``) they were as fast; planar groups (blocks of 3
+#: to 5) and one thread take PETSc's sparse block LU, the faster there.
+WIDE_BAND_NODES = 1000
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
 #: are: a thread is made and joined at each call (about 0.07 ms). On a 3D P1 beam's Newton

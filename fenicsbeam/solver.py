@@ -432,15 +432,17 @@ class Solver:
         if choice == "auto":
             if not serial or len(problem.unknowns) > 1:
                 return "mumps"
-            # the band's LU is faster on long P1 beams (block tridiagonal), and on long P2 and
-            # P3 beams (their nodes in RCM order: a band of 2 or 3) with two threads; PETSc's
-            # elsewhere (band.py's BAND_NODES)
+            # the band's LU is faster on long P1 beams (block tridiagonal), and on long 3D P2
+            # and P3 beams (their nodes in RCM order: a band of 2 or 3) with two threads;
+            # PETSc's elsewhere (band.py's BAND_NODES, WIDE_BAND_NODES)
             scene = problem.scene
             degree = scene.solver.degree
             nodes = degree * sum(b.elements for b in scene.beams) + len(scene.beams)
-            if nodes >= band.BAND_NODES and (degree == 1 or clib.thread_count() > 1):
-                return "band"
-            return "petsc"
+            if degree == 1:
+                return "band" if nodes >= band.BAND_NODES else "petsc"
+            blocks = problem.unknowns[0].function_space.dofmap.index_map_bs
+            wide = nodes >= band.WIDE_BAND_NODES and blocks == band.MAX_BLOCK
+            return "band" if wide and clib.thread_count() > 1 else "petsc"
         if choice in ("band", "petsc") and not serial:
             where = problem.scene.locate("solver", "linear_solver")
             raise SceneError(

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from cases import bend45
 
-from fenicsbeam.band import BAND_NODES, BandLU
+from fenicsbeam.band import BAND_NODES, WIDE_BAND_NODES, BandLU
 from fenicsbeam.problem import BeamProblem
 from fenicsbeam.scene import SceneError
 from fenicsbeam.solver import Solver, solve
@@ -62,12 +62,30 @@ def test_the_band_and_the_cells_on_two_threads_solve_as_on_one(monkeypatch):
 
 
 @serial
+def test_auto_keeps_petscs_lu_for_a_long_planar_p2_beam(monkeypatch):
+    """A planar group's node blocks of 3 (the half-angle problem): PETSc's LU with P2 even
+    on two threads; the band with P1."""
+    from cases import cantilever, isotropic
+
+    from fenicsbeam.solver import discretise
+
+    monkeypatch.setenv("FENICSBEAM_THREADS", "2")
+    for degree, expected in ((2, "petsc"), (1, "band")):
+        scene = cantilever(
+            elements=WIDE_BAND_NODES, degree=degree, section=isotropic(), force=(0, 1.0, 0)
+        )
+        problem = discretise(scene)
+        assert problem.unknowns[0].function_space.dofmap.index_map_bs < 8  # (planar)
+        assert Solver(problem).linear_solver == expected
+
+
+@serial
 @pytest.mark.parametrize("degree", [2, 3])
 def test_long_p2_p3_beams_take_the_band_in_rcm_order(monkeypatch, degree):
     """On two threads: the nodes reordered into a band of ``degree`` blocks, the tip of
     MUMPS' solve to 1e-9."""
     monkeypatch.setenv("FENICSBEAM_THREADS", "2")
-    scene = bend45(P=600.0, elements=BAND_NODES // degree + 1, degree=degree, steps=2)
+    scene = bend45(P=600.0, elements=WIDE_BAND_NODES // degree + 1, degree=degree, steps=2)
     solver = Solver(BeamProblem(scene))
     assert solver.linear_solver == "band"
     assert solver.solve().converged
@@ -94,12 +112,13 @@ def test_auto_picks_petscs_lu_for_one_beam_and_can_switch():
 @serial
 @pytest.mark.parametrize(("elements", "degree", "threads", "expected"), [
     (BAND_NODES - 1, 1, "1", "band"), (BAND_NODES - 2, 1, "2", "petsc"),
-    (BAND_NODES // 2, 2, "2", "band"), (BAND_NODES // 2 - 1, 2, "2", "petsc"),
-    (BAND_NODES // 3 + 1, 3, "2", "band"), (BAND_NODES, 2, "1", "petsc"),
-    (BAND_NODES, 3, "1", "petsc"),
+    (WIDE_BAND_NODES // 2, 2, "2", "band"), (WIDE_BAND_NODES // 2 - 1, 2, "2", "petsc"),
+    (WIDE_BAND_NODES // 3 + 1, 3, "2", "band"), (WIDE_BAND_NODES, 2, "1", "petsc"),
+    (WIDE_BAND_NODES, 3, "1", "petsc"),
 ])  # fmt: skip
 def test_auto_picks_the_band_for_a_long_beam(elements, degree, threads, expected, monkeypatch):
-    """P1 from BAND_NODES nodes; P2 and P3 from as many with two threads, never on one."""
+    """P1 from BAND_NODES nodes; 3D P2 and P3 from WIDE_BAND_NODES with two threads, never on
+    one."""
     monkeypatch.setenv("FENICSBEAM_THREADS", threads)
     scene = bend45(P=600.0, elements=elements)
     scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, degree=degree))
