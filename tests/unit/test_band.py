@@ -50,14 +50,26 @@ def baij(A: np.ndarray, bs: int) -> PETSc.Mat:
     return M
 
 
-def solver(M: PETSc.Mat, folder) -> PETSc.KSP:
+def solver(M: PETSc.Mat, folder, threads: int | None = None) -> PETSc.KSP:
     ksp = PETSc.KSP().create(MPI.COMM_SELF)
     ksp.setType("preonly")
     pc = ksp.getPC()
     pc.setType("python")
-    pc.setPythonContext(BandLU(folder))
+    pc.setPythonContext(BandLU(folder, threads))
     ksp.setOperators(M)
     return ksp
+
+
+def solves_twice(ksp: PETSc.KSP, M: PETSc.Mat, A: np.ndarray, b: np.ndarray, tol: float):
+    """``ksp`` solves as the dense LU of ``A`` does, and again once ``M`` is scaled by 3 (a
+    new factorisation in the same pattern)."""
+    x = M.createVecRight()
+    for scale in (1.0, 3.0):
+        ksp.solve(PETSc.Vec().createWithArray(b), x)
+        expected = np.linalg.solve(scale * A, b)
+        assert np.abs(x.array - expected).max() < tol * np.abs(expected).max()
+        M.scale(3.0)
+        ksp.setOperators(M)
 
 
 @pytest.mark.parametrize(
@@ -138,19 +150,8 @@ def test_the_pc_takes_both_ends_on_two_threads(folder, monkeypatch):
     monkeypatch.setattr(band, "THREAD_ROWS", {"factor": 20, "solve": 20})
     A = banded(30, 8, 1, seed=5)
     M = baij(A, 8)
-    ksp = PETSc.KSP().create(MPI.COMM_SELF)
-    ksp.setType("preonly")
-    ksp.getPC().setType("python")
-    ksp.getPC().setPythonContext(BandLU(folder, threads=2))
-    ksp.setOperators(M)
-    b = np.random.default_rng(6).uniform(-1, 1, 240)
-    x = M.createVecRight()
-    for scale in (1.0, 3.0):
-        ksp.solve(PETSc.Vec().createWithArray(b), x)
-        expected = np.linalg.solve(scale * A, b)
-        assert np.abs(x.array - expected).max() < 1e-13 * np.abs(expected).max()
-        M.scale(3.0)
-        ksp.setOperators(M)
+    ksp = solver(M, folder, threads=2)
+    solves_twice(ksp, M, A, np.random.default_rng(6).uniform(-1, 1, 240), 1e-13)
     context = ksp.getPC().getPythonContext()
     assert context._shape == context._solve_shape == (30, 1, 14, 2)
     viewer = PETSc.Viewer().createASCII(str(folder / "view2.txt"), comm=MPI.COMM_SELF)
@@ -255,14 +256,7 @@ def test_nodes_out_of_order_are_put_in_a_band(folder, bs, width):
         ia, ja = M.getRowIJ(symmetric=False, compressed=True)
         assert bandwidth(ia, ja) > MAX_WIDTH
         ksp = solver(M, folder)
-        b = np.random.default_rng(14).uniform(-1, 1, n * bs)
-        x = M.createVecRight()
-        for scale in (1.0, 2.0):
-            ksp.solve(PETSc.Vec().createWithArray(b), x)
-            expected = np.linalg.solve(scale * matrix, b)
-            assert np.abs(x.array - expected).max() < 1e-12 * np.abs(expected).max()
-            M.scale(2.0)
-            ksp.setOperators(M)
+        solves_twice(ksp, M, matrix, np.random.default_rng(14).uniform(-1, 1, n * bs), 1e-12)
         context = ksp.getPC().getPythonContext()
         assert context._fallback is None and context.perm is not None
         assert context.width <= at_most
