@@ -292,9 +292,9 @@ static void *bottom_job(void *argument)
 /* The block rows of the BAIJ arrays (ia, ja; blocks column major), permuted by perm (row k
  * of the band the matrix's block row perm[k], its columns likewise, inv the inverse; NULL:
  * none), into the band storage F, and their LU in place, split at m (0 <= m <= n; m = n:
- * one end), the bottom on a second thread if threads > 1. Returns 0, or 1 + the first unknown of a row with a
- * zero pivot or an entry that is not finite (the first found: the lower of the two ends',
- * else the separator's). */
+ * one end), the bottom on a second thread if threads > 1. Returns 0, or 1 + the first
+ * unknown of a row with a zero pivot or an entry that is not finite (the first found: the
+ * lower of the two ends', else the separator's). */
 int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *perm,
                     const int32_t *inv, const int32_t *restrict ia, const int32_t *restrict ja,
                     const double *restrict a, double *restrict F, int32_t *restrict pivots)

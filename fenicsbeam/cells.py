@@ -49,6 +49,7 @@ from dolfinx import cpp as _cpp
 from dolfinx.fem import IntegralType
 
 from fenicsbeam import clib
+from fenicsbeam.geometry import distinct
 
 __all__ = ["MAX_THREADS", "MIN_CELLS", "THREAD_CELLS", "CellAssembly"]
 
@@ -139,8 +140,8 @@ def _shared(blocks: npt.NDArray[np.int64], threads: int) -> npt.NDArray[np.uint8
     """
     n = blocks.shape[0]
     thread = np.repeat(np.arange(threads), np.diff(np.arange(threads + 1) * n // threads))
-    ids, index = np.unique(blocks.reshape(n, -1), return_inverse=True)
-    index = index.reshape(n, -1)
+    ids = distinct(blocks)  # (not np.unique: see geometry.distinct)
+    index = np.searchsorted(ids, blocks.reshape(n, -1))
     each = np.broadcast_to(thread[:, None], index.shape)
     low, high = np.full(len(ids), threads), np.full(len(ids), -1)
     np.minimum.at(low, index, each)
