@@ -15,7 +15,7 @@ iterate, the Dirichlet rows, the half-angle map and the "mip" predictor.
 
 Only the solver's public objects are used, so an older checkout runs it too (``git
 worktree add /tmp/base REV``, then ``PYTHONPATH=/tmp/base .venv/bin/python
-benchmarks/bench_callbacks.py``): the README's "before" columns.
+benchmarks/bench_callbacks.py``): the "before" columns of ``benchmarks/README.md``.
 """
 
 from __future__ import annotations

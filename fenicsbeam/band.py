@@ -96,8 +96,8 @@ WIDE_BAND_NODES = 1000
 #: matrix (blocks of 8, ``benchmarks/bench_threads.py``), the factorisation took 0.183
 #: instead of 0.245 ms at 301 rows, 5.75 instead of 8.10 ms at 10 001; the solves 0.621
 #: instead of 0.552 ms at 3001 rows, 1.025 instead of 1.183 at 5001, 2.17 instead of 2.54
-#: at 10 001 (threaded solves vary from run to run: the README's "Threads in the cells'
-#: loop; both ends of the band at once").
+#: at 10 001 (threaded solves vary from run to run: "Threads in the cells' loop; both ends
+#: of the band at once" in ``benchmarks/README.md``).
 THREAD_ROWS = {"factor": 300, "solve": 4000}
 
 _SOURCE = Path(__file__).with_name("band.c")

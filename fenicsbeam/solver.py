@@ -810,9 +810,10 @@ def _lu_options(solver: str, symmetric: bool = False, parallel: bool = False) ->
     """PETSc options of one LU backend; MUMPS' LDL^T for a ``symmetric`` matrix.
 
     LDL^T reads one triangle and stores half the factor: on the 1000-beam chain
-    (``benchmarks/bench_chain_lu.py``, the README's table) 53 instead of 100 MFlop and a
-    factorisation about half as long. Its pivots are MUMPS' symmetric indefinite ones (1 x 1
-    and 2 x 2): the joints' and the gauge's multipliers make the matrix a saddle point.
+    (``benchmarks/bench_chain_lu.py``; the table in ``benchmarks/README.md``) 53 instead of
+    100 MFlop and a factorisation about half as long. Its pivots are MUMPS' symmetric
+    indefinite ones (1 x 1 and 2 x 2): the joints' and the gauge's multipliers make the matrix
+    a saddle point.
     ``parallel``: on more than one rank, METIS' ordering, whose elimination tree splits
     between the ranks (AMD's does not, and its factorisation was slower on 2 ranks than on
     one); it costs the chain's first step digits and Newton a few more iterations.
