@@ -65,6 +65,7 @@ def lus(A: PETSc.Mat, repeat: int) -> list[float]:
     lib = band.library(cache_dir(), bs)
     F = np.empty(n * (2 * w + 1) * bs * bs)
     pivots = np.empty(n * bs, np.int32)
+    nonzero = np.ones(n * (2 * w + 1), np.uint8)
     rhs = np.random.default_rng(0).uniform(-1, 1, n * bs)
     x = np.empty_like(rhs)
     values = ctypes.c_void_p()
@@ -77,12 +78,14 @@ def lus(A: PETSc.Mat, repeat: int) -> list[float]:
 
             def factor() -> None:
                 code = lib.band_factor(*shape, None, None, ia.ctypes.data, ja.ctypes.data,  # noqa: B023
-                                       values, F.ctypes.data, pivots.ctypes.data)  # fmt: skip
+                                       values, F.ctypes.data, pivots.ctypes.data,
+                                       nonzero.ctypes.data)  # fmt: skip
                 assert code == 0
 
             def solve() -> None:
                 lib.band_solve(*shape, None, F.ctypes.data, pivots.ctypes.data,  # noqa: B023
-                               rhs.ctypes.data, x.ctypes.data, None)  # fmt: skip
+                               nonzero.ctypes.data, rhs.ctypes.data, x.ctypes.data,
+                               None)  # fmt: skip
 
             times += [timed(factor, repeat), timed(solve, repeat)]
             solutions.append(x.copy())

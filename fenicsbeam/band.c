@@ -17,6 +17,14 @@
  * band: a bottom row k stores its upper blocks U_kj (j > k) as they were reduced and its
  * lower ones as W_kj = D_k^-1 A_kj (j < k). A split m = n is the one-ended LU.
  *
+ * Zero blocks: in a band wider than one block (a P2 or P3 beam's nodes along it), many of
+ * the band's blocks are zero and stay zero (an element's interior node couples only with
+ * its element's nodes). A flag per block of the factor (nonzero, NULL for a band of one
+ * block, where every block is used) says which may be nonzero: set for the matrix's
+ * nonzero blocks when a row is loaded, and for every block a product is subtracted from.
+ * The elimination and the solves skip the products and the solves of the zero blocks, whose
+ * results would be zeros; the factor is the same but for the signs of some zeros.
+ *
  * Plain C17 and POSIX threads, no Python or PETSc headers: loaded with ctypes.
  */
 #include <math.h>
@@ -133,11 +141,29 @@ typedef struct
   int32_t *pivots;                 /* D_k's row swaps, BS per block row */
   const int32_t *perm, *inv;       /* row k of the band is the matrix's perm[k], its block
                                       column j the band's inv[j] (NULL: the same) */
+  uint8_t *nonzero;                /* per block of F: 0 if it is zero (NULL: none is) */
 } band;
 
 INLINE double *block(const band *B, int64_t k, int64_t j)
 {
   return B->F + (k * (2 * B->w + 1) + (j - k + B->w)) * BS * BS;
+}
+
+/* The helpers below take "flagged", whether the band has flags (B->nonzero), as a constant:
+ * each loop is compiled twice, with the flags and without (a band of one block, whose loops
+ * then test nothing: with the tests, its LU and solves were slower). */
+
+/* Whether block (k, j) of the factor may be nonzero. */
+INLINE int live(const band *B, int flagged, int64_t k, int64_t j)
+{
+  return !flagged || B->nonzero[k * (2 * B->w + 1) + (j - k + B->w)];
+}
+
+/* Block (k, j) of the factor may be nonzero. */
+INLINE void touch(const band *B, int flagged, int64_t k, int64_t j)
+{
+  if (flagged)
+    B->nonzero[k * (2 * B->w + 1) + (j - k + B->w)] = 1;
 }
 
 INLINE int64_t lowest(const band *B, int64_t k) { return k > B->w ? k - B->w : 0; }
@@ -149,7 +175,7 @@ INLINE int64_t highest(const band *B, int64_t k)
 
 /* Block row k of the BAIJ arrays into the band, the blocks it lacks zeros: 0, or 1 if an
  * entry is not finite. */
-INLINE int load(const band *B, int64_t k)
+INLINE int load(const band *B, int flagged, int64_t k)
 {
   const int64_t w = B->w, b2 = BS * BS, source = B->perm ? B->perm[k] : k;
   double *row = block(B, k, k - w);
@@ -180,16 +206,31 @@ INLINE int load(const band *B, int64_t k)
   for (int r = 0; r < BS; ++r)
     if (finite[r] != 0.0)
       return 1;
+  if (flagged) /* which of the row's blocks are nonzero */
+    for (int64_t j = 0; j < 2 * w + 1; ++j)
+    {
+      const double *blk = row + j * b2;
+      int64_t e = 0;
+      while (e < b2 && blk[e] == 0.0)
+        ++e;
+      B->nonzero[k * (2 * w + 1) + j] = e < b2;
+    }
   return 0;
 }
 
 /* C_kj -= F_ki F_ij for the blocks j from j0 to j1 of row k: the elimination of row i's
- * unknowns from row k (F_ki its multiplier, F_ij = D_i^-1 A_ij). */
-INLINE void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
+ * unknowns from row k (F_ki its multiplier, F_ij = D_i^-1 A_ij); nothing for a zero F_ki
+ * or F_ij. */
+INLINE void reduce(const band *B, int flagged, int64_t k, int64_t i, int64_t j0, int64_t j1)
 {
+  if (!live(B, flagged, k, i))
+    return;
   const double *restrict L = block(B, k, i);
   for (int64_t j = j0; j <= j1; ++j)
   {
+    if (!live(B, flagged, i, j))
+      continue;
+    touch(B, flagged, k, j);
     const double *restrict W = block(B, i, j);
     double *restrict C = block(B, k, j);
     for (int r = 0; r < BS; ++r)
@@ -204,7 +245,7 @@ INLINE void reduce(const band *B, int64_t k, int64_t i, int64_t j0, int64_t j1)
 
 /* D_k factorised, and F_kj = D_k^-1 C_kj for j from j0 to j1 (not k): 0, or 1 + the
  * column of a zero pivot. */
-INLINE int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
+INLINE int finish(const band *B, int flagged, int64_t k, int64_t j0, int64_t j1)
 {
   double *D = block(B, k, k);
   int piv[BS];
@@ -214,7 +255,7 @@ INLINE int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
   for (int r = 0; r < BS; ++r)
     B->pivots[k * BS + r] = piv[r];
   for (int64_t j = j0; j <= j1; ++j)
-    if (j != k)
+    if (j != k && live(B, flagged, k, j))
       getrs(D, piv, block(B, k, j));
   return 0;
 }
@@ -223,15 +264,15 @@ INLINE int finish(const band *B, int64_t k, int64_t j0, int64_t j1)
 static int64_t failed(int64_t k, int zero) { return k * BS + (zero ? zero : 1); }
 
 /* The top rows 0 ... m - 1, downwards: 0 or a failure. */
-static int64_t top(const band *B)
+INLINE int64_t top_rows(const band *B, int flagged)
 {
   for (int64_t k = 0; k < B->m; ++k)
   {
-    if (load(B, k))
+    if (load(B, flagged, k))
       return failed(k, 0);
     for (int64_t i = lowest(B, k); i < k; ++i)
-      reduce(B, k, i, i + 1, highest(B, i));
-    int zero = finish(B, k, k + 1, highest(B, k));
+      reduce(B, flagged, k, i, i + 1, highest(B, i));
+    int zero = finish(B, flagged, k, k + 1, highest(B, k));
     if (zero)
       return failed(k, zero);
   }
@@ -239,15 +280,15 @@ static int64_t top(const band *B)
 }
 
 /* The bottom rows n - 1 ... m + w, upwards: 0 or a failure. */
-static int64_t bottom(const band *B)
+INLINE int64_t bottom_rows(const band *B, int flagged)
 {
   for (int64_t k = B->n - 1; k >= B->m + B->w; --k)
   {
-    if (load(B, k))
+    if (load(B, flagged, k))
       return failed(k, 0);
     for (int64_t i = highest(B, k); i > k; --i)
-      reduce(B, k, i, lowest(B, i), i - 1);
-    int zero = finish(B, k, lowest(B, k), k - 1);
+      reduce(B, flagged, k, i, lowest(B, i), i - 1);
+    int zero = finish(B, flagged, k, lowest(B, k), k - 1);
     if (zero)
       return failed(k, zero);
   }
@@ -256,24 +297,36 @@ static int64_t bottom(const band *B)
 
 /* The separator rows m ... m + w - 1: reduced by the top rows and the bottom ones, then
  * among themselves. 0 or a failure. */
-static int64_t separator(const band *B)
+INLINE int64_t separator_rows(const band *B, int flagged)
 {
   const int64_t m = B->m, s = m + B->w < B->n ? m + B->w : B->n;
   for (int64_t k = m; k < s; ++k)
   {
-    if (load(B, k))
+    if (load(B, flagged, k))
       return failed(k, 0);
     for (int64_t i = lowest(B, k); i < m; ++i)
-      reduce(B, k, i, i + 1, highest(B, i));
+      reduce(B, flagged, k, i, i + 1, highest(B, i));
     for (int64_t i = highest(B, k); i >= s; --i)
-      reduce(B, k, i, lowest(B, i), i - 1);
+      reduce(B, flagged, k, i, lowest(B, i), i - 1);
     for (int64_t i = m; i < k; ++i)
-      reduce(B, k, i, i + 1, s - 1);
-    int zero = finish(B, k, k + 1, s - 1);
+      reduce(B, flagged, k, i, i + 1, s - 1);
+    int zero = finish(B, flagged, k, k + 1, s - 1);
     if (zero)
       return failed(k, zero);
   }
   return 0;
+}
+
+static int64_t top(const band *B) { return B->nonzero ? top_rows(B, 1) : top_rows(B, 0); }
+
+static int64_t bottom(const band *B)
+{
+  return B->nonzero ? bottom_rows(B, 1) : bottom_rows(B, 0);
+}
+
+static int64_t separator(const band *B)
+{
+  return B->nonzero ? separator_rows(B, 1) : separator_rows(B, 0);
 }
 
 typedef struct
@@ -292,14 +345,16 @@ static void *bottom_job(void *argument)
 /* The block rows of the BAIJ arrays (ia, ja; blocks column major), permuted by perm (row k
  * of the band the matrix's block row perm[k], its columns likewise, inv the inverse; NULL:
  * none), into the band storage F, and their LU in place, split at m (0 <= m <= n; m = n:
- * one end), the bottom on a second thread if threads > 1. Returns 0, or 1 + the first
- * unknown of a row with a zero pivot or an entry that is not finite (the first found: the
- * lower of the two ends', else the separator's). */
+ * one end), the bottom on a second thread if threads > 1, its blocks' flags in nonzero
+ * (n (2w + 1) of them; not read for w = 1, and may be NULL then). Returns 0, or 1 + the
+ * first unknown of a row with a zero pivot or an entry that is not finite (the first found:
+ * the lower of the two ends', else the separator's). */
 int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *perm,
                     const int32_t *inv, const int32_t *restrict ia, const int32_t *restrict ja,
-                    const double *restrict a, double *restrict F, int32_t *restrict pivots)
+                    const double *restrict a, double *restrict F, int32_t *restrict pivots,
+                    uint8_t *restrict nonzero)
 {
-  const band B = {n, w, m < n ? m : n, ia, ja, a, F, pivots, perm, inv};
+  const band B = {n, w, m < n ? m : n, ia, ja, a, F, pivots, perm, inv, w > 1 ? nonzero : 0};
   job lower = {&B, 0};
   pthread_t id;
   const int parallel = B.m < n && threads > 1 && pthread_create(&id, 0, bottom_job, &lower) == 0;
@@ -314,11 +369,13 @@ int64_t band_factor(int64_t n, int64_t w, int64_t m, int64_t threads, const int3
 }
 
 /* z -= sum_i F_ki x_i for the i of [i0, i1]. */
-INLINE void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const double *restrict x,
-                     double *restrict z)
+INLINE void subtract(const band *B, int flagged, int64_t k, int64_t i0, int64_t i1,
+                     const double *restrict x, double *restrict z)
 {
   for (int64_t i = i0; i <= i1; ++i)
   {
+    if (!live(B, flagged, k, i))
+      continue;
     const double *L = block(B, k, i);
     for (int r = 0; r < BS; ++r)
     {
@@ -332,13 +389,13 @@ INLINE void subtract(const band *B, int64_t k, int64_t i0, int64_t i1, const dou
 
 /* x_k = D_k^-1 (x_k - sum_i F_ki x_i) for the i of [i0, i1] and [i2, i3] (the forward solve
  * of row k, x_k holding b_k). */
-INLINE void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2, int64_t i3,
-                    double *restrict x)
+INLINE void forward(const band *B, int flagged, int64_t k, int64_t i0, int64_t i1, int64_t i2,
+                    int64_t i3, double *restrict x)
 {
   double z[BS];
   memcpy(z, x + k * BS, sizeof z);
-  subtract(B, k, i0, i1, x, z);
-  subtract(B, k, i2, i3, x, z);
+  subtract(B, flagged, k, i0, i1, x, z);
+  subtract(B, flagged, k, i2, i3, x, z);
   int piv[BS];
   for (int r = 0; r < BS; ++r)
     piv[r] = B->pivots[k * BS + r];
@@ -347,10 +404,13 @@ INLINE void forward(const band *B, int64_t k, int64_t i0, int64_t i1, int64_t i2
 }
 
 /* x_k -= sum_j F_kj x_j for the j of [j0, j1] (the backward solve of row k). */
-INLINE void backward(const band *B, int64_t k, int64_t j0, int64_t j1, double *restrict x)
+INLINE void backward(const band *B, int flagged, int64_t k, int64_t j0, int64_t j1,
+                     double *restrict x)
 {
   for (int64_t j = j0; j <= j1; ++j)
   {
+    if (!live(B, flagged, k, j))
+      continue;
     const double *W = block(B, k, j);
     for (int r = 0; r < BS; ++r)
     {
@@ -370,29 +430,45 @@ typedef struct
   double *x;
 } half;
 
-static void *top_half(void *argument)
+INLINE void top_pass(const half *h, int flagged)
 {
-  const half *h = argument;
   const band *B = h->B;
   if (h->pass == 0)
     for (int64_t k = 0; k < B->m; ++k)
-      forward(B, k, lowest(B, k), k - 1, 0, -1, h->x);
+      forward(B, flagged, k, lowest(B, k), k - 1, 0, -1, h->x);
   else
     for (int64_t k = B->m - 1; k >= 0; --k)
-      backward(B, k, k + 1, highest(B, k), h->x);
+      backward(B, flagged, k, k + 1, highest(B, k), h->x);
+}
+
+INLINE void bottom_pass(const half *h, int flagged)
+{
+  const band *B = h->B;
+  if (h->pass == 0)
+    for (int64_t k = B->n - 1; k >= B->m + B->w; --k)
+      forward(B, flagged, k, k + 1, highest(B, k), 0, -1, h->x);
+  else
+    for (int64_t k = B->m + B->w; k < B->n; ++k)
+      backward(B, flagged, k, lowest(B, k), k - 1, h->x);
+}
+
+static void *top_half(void *argument)
+{
+  const half *h = argument;
+  if (h->B->nonzero)
+    top_pass(h, 1);
+  else
+    top_pass(h, 0);
   return 0;
 }
 
 static void *bottom_half(void *argument)
 {
   const half *h = argument;
-  const band *B = h->B;
-  if (h->pass == 0)
-    for (int64_t k = B->n - 1; k >= B->m + B->w; --k)
-      forward(B, k, k + 1, highest(B, k), 0, -1, h->x);
+  if (h->B->nonzero)
+    bottom_pass(h, 1);
   else
-    for (int64_t k = B->m + B->w; k < B->n; ++k)
-      backward(B, k, lowest(B, k), k - 1, h->x);
+    bottom_pass(h, 0);
   return 0;
 }
 
@@ -409,13 +485,24 @@ static void ends(const band *B, int pass, int64_t threads, double *x)
     bottom_half(&h);
 }
 
-/* x = A^-1 b from the LU of band_factor (the same n, w, m, perm); with a perm, in work
- * (n BS values) first. */
+/* The separator's rows of both passes, between the ends' (s: the row after them). */
+INLINE void middle(const band *B, int flagged, int64_t s, double *restrict y)
+{
+  for (int64_t k = B->m; k < s; ++k) /* the top's and the separator's terms, the bottom's */
+    forward(B, flagged, k, lowest(B, k), k - 1, s, highest(B, k), y);
+  for (int64_t k = s - 1; k >= B->m; --k)
+    backward(B, flagged, k, k + 1, s - 1, y);
+}
+
+/* x = A^-1 b from the LU of band_factor (the same n, w, m, perm, and its nonzero flags);
+ * with a perm, in work (n BS values) first. */
 void band_solve(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t *perm,
                 const double *restrict F, const int32_t *restrict pivots,
-                const double *restrict b, double *restrict x, double *restrict work)
+                const uint8_t *restrict nonzero, const double *restrict b, double *restrict x,
+                double *restrict work)
 {
-  const band B = {n, w, m < n ? m : n, 0, 0, 0, (double *)F, (int32_t *)pivots, perm, 0};
+  const band B = {n, w, m < n ? m : n, 0, 0, 0, (double *)F, (int32_t *)pivots, perm, 0,
+                  w > 1 ? (uint8_t *)nonzero : 0};
   const int64_t s = B.m + w < n ? B.m + w : n;
   double *y = perm ? work : x;
   if (perm)
@@ -424,10 +511,10 @@ void band_solve(int64_t n, int64_t w, int64_t m, int64_t threads, const int32_t 
   else
     memcpy(y, b, (size_t)(n * BS) * sizeof(double));
   ends(&B, 0, threads, y);
-  for (int64_t k = B.m; k < s; ++k) /* the top's and the separator's terms, the bottom's */
-    forward(&B, k, lowest(&B, k), k - 1, s, highest(&B, k), y);
-  for (int64_t k = s - 1; k >= B.m; --k)
-    backward(&B, k, k + 1, s - 1, y);
+  if (B.nonzero)
+    middle(&B, 1, s, y);
+  else
+    middle(&B, 0, s, y);
   ends(&B, 1, threads, y);
   if (perm)
     for (int64_t k = 0; k < n; ++k)

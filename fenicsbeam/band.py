@@ -32,7 +32,10 @@ same way. On 10 000 P1 elements the LU then takes 6 ms instead of 8
 (``benchmarks/bench_newton.py``, ``benchmarks/bench_threads.py``).
 
 A P2 or P3 beam's nodes, in a band of 3 or 5 blocks in DOLFINx's numbering, are put in
-PETSc's reverse Cuthill-McKee order, a band of 2 or 3 (:meth:`BandLU._reorder`).
+PETSc's reverse Cuthill-McKee order, a band of 2 or 3 (:meth:`BandLU._reorder`). Many of
+that band's blocks are zero and stay zero in the factor (an element's interior node couples
+only with its own element's nodes): ``band.c`` flags the blocks that may be nonzero and
+skips the products and solves of the others, a quarter of a P3 beam's factorisation.
 
 It is the ``PC`` inside the FGMRES of the ``"band"`` linear solver (the ``"auto"`` choice
 for single groups of at least :data:`BAND_NODES` nodes of P1 beams, and of
@@ -84,11 +87,14 @@ BAND_NODES = 300
 
 #: The same for a single 3D group of P2 or P3 beams (node blocks of 8), only with two
 #: threads: in the nodes' reverse Cuthill-McKee order a band of 2 and 3 blocks (3 and 5 in
-#: DOLFINx's), whose two-ended LU and solves took 3.6 against PETSc's 4.9 ms at 1000 P2
-#: elements (2001 nodes), 18.5 against 26.0 at 5000; 8.6 against 10.2 and 52.5 against 61.6
-#: ms with P3 (``bench_newton.py --degree 2``, ``--degree 3``). At 513 nodes (the P2 bend of
-#: 256 elements, ``bench_work_precision.py``) they were as fast; planar groups (blocks of 3
-#: to 5) and one thread take PETSc's sparse block LU, the faster there.
+#: DOLFINx's), whose two-ended LU and solves, skipping the band's zero blocks, took 3.2
+#: against PETSc's 4.6 ms at 1000 P2 elements (2001 nodes), 16.2 against 24.8 at 5000; 7.0
+#: against 10.1 and 42.9 against 62.0 ms with P3 (``bench_newton.py --degree 2``, ``--degree
+#: 3``). At 513 nodes (the P2 bend and helix of 256 elements, ``bench_work_precision.py``)
+#: a Newton iteration took as long either way (2.80 and 2.96 against 2.77 and 2.93 ms).
+#: Planar groups (blocks of 3 to 5) take PETSc's sparse block LU, the faster there, and so
+#: does one thread (as fast: 45.3 against 45.5 ms per Newton iteration at 5000 P2 elements,
+#: 107.4 against 104.6 at P3).
 WIDE_BAND_NODES = 1000
 
 #: The fewest block rows whose LU is split between two threads, and whose triangular solves
@@ -117,9 +123,9 @@ def library(folder: Path, bs: int) -> ctypes.CDLL:
     target = clib.build(_SOURCE, folder, f"fenicsbeam_band{bs}", [f"BLOCK_SIZE={bs}"])
     lib = ctypes.CDLL(str(target))
     lib.band_factor.restype = _INT64
-    lib.band_factor.argtypes = [_INT64] * 4 + [_PTR] * 7
+    lib.band_factor.argtypes = [_INT64] * 4 + [_PTR] * 8
     lib.band_solve.restype = None
-    lib.band_solve.argtypes = [_INT64] * 4 + [_PTR] * 6
+    lib.band_solve.argtypes = [_INT64] * 4 + [_PTR] * 7
     return lib
 
 
@@ -208,11 +214,17 @@ class BandLU:
         self.ja = np.ascontiguousarray(ja, dtype=np.int32)
         self.F = np.empty(self.n * (2 * self.width + 1) * self.bs**2)
         self.pivots = np.empty(self.n * self.bs, dtype=np.int32)
+        # which blocks of F may be nonzero (band.c: a band of one block has no zero blocks)
+        self.nonzero = np.ones(self.n * (2 * self.width + 1) if self.width > 1 else 0, np.uint8)
         self.work = np.empty(self.n * self.bs if self.perm is not None else 0)
         perm = None if self.perm is None else self.perm.ctypes.data
         inv = None if self.inv is None else self.inv.ctypes.data
         self._pattern_arrays = (perm, inv, self.ia.ctypes.data, self.ja.ctypes.data)
-        self._factor_arrays = (self.F.ctypes.data, self.pivots.ctypes.data)
+        self._factor_arrays = (
+            self.F.ctypes.data,
+            self.pivots.ctypes.data,
+            self.nonzero.ctypes.data,
+        )
         self._solve_arrays = (perm, *self._factor_arrays)
         self._work = None if perm is None else self.work.ctypes.data
         self._values, self._b, self._x = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.c_void_p()

@@ -37,6 +37,17 @@ def banded(n: int, bs: int, width: int, seed: int = 0) -> np.ndarray:
     return A
 
 
+def with_holes(A: np.ndarray, bs: int, width: int) -> np.ndarray:
+    """``A`` with zero blocks inside its band (its outer block and inner ones, every other
+    row): blocks that the LU fills, and blocks that stay zero, as a P2 or P3 beam's do."""
+    n = A.shape[0] // bs
+    for i in range(n):
+        for j in (i - width, i - 1, i + width - 1):
+            if 0 <= j < n and j != i and (i + j) % 2 == 0:
+                A[i * bs : (i + 1) * bs, j * bs : (j + 1) * bs] = 0.0
+    return A
+
+
 def baij(A: np.ndarray, bs: int) -> PETSc.Mat:
     """``A`` as a PETSc SeqBAIJ matrix of its nonzero blocks."""
     n = A.shape[0] // bs
@@ -102,22 +113,31 @@ def _factor_and_solve(folder, A: np.ndarray, bs: int, split: int, threads: int, 
     values = np.ascontiguousarray(blocks.transpose(0, 2, 1)).ravel()  # (column major)
     F = np.full(n * (2 * width + 1) * bs * bs, np.nan)
     pivots = np.zeros(n * bs, np.int32)
+    nonzero = np.full(n * (2 * width + 1), 7, np.uint8)  # (set by the factorisation)
     lib = band.library(folder, bs)
     shape = (n, width, split, threads)
     code = lib.band_factor(*shape, None, None, ia.ctypes.data, ja.ctypes.data,
-                           values.ctypes.data, F.ctypes.data, pivots.ctypes.data)  # fmt: skip
+                           values.ctypes.data, F.ctypes.data, pivots.ctypes.data,
+                           nonzero.ctypes.data)  # fmt: skip
     x = np.full(n * bs, np.nan)
-    lib.band_solve(*shape, None, F.ctypes.data, pivots.ctypes.data, b.ctypes.data,
-                   x.ctypes.data, None)  # fmt: skip
+    lib.band_solve(*shape, None, F.ctypes.data, pivots.ctypes.data, nonzero.ctypes.data,
+                   b.ctypes.data, x.ctypes.data, None)  # fmt: skip
     return code, x
 
 
-@pytest.mark.parametrize(("bs", "width"), [(1, 1), (3, 2), (8, 1), (8, 3), (2, MAX_WIDTH)])
-def test_both_ends_at_once_solve_as_a_dense_lu(folder, bs, width):
+@pytest.mark.parametrize(
+    ("bs", "width", "holes"),
+    [(1, 1, False), (3, 2, False), (8, 1, False), (8, 3, False), (2, MAX_WIDTH, False),
+     (3, 2, True), (8, 3, True), (2, MAX_WIDTH, True)],
+)  # fmt: skip
+def test_both_ends_at_once_solve_as_a_dense_lu(folder, bs, width, holes):
     """Every split of the rows into a top, a separator and a bottom, on one thread or two,
-    solves as the dense LU does (the split 0: all bottom; n: all top, the one-ended LU)."""
+    solves as the dense LU does (the split 0: all bottom; n: all top, the one-ended LU),
+    also with zero blocks inside the band (skipped by the elimination where they stay zero)."""
     n = 3 * width + 9
     A = banded(n, bs, width, seed=3 + bs)
+    if holes:
+        A = with_holes(A, bs, width)
     b = np.random.default_rng(4).uniform(-1, 1, n * bs)
     expected = np.linalg.solve(A, b)
     for split in range(n + 1):
@@ -179,11 +199,7 @@ def test_blocks_missing_from_the_band_are_zeros(folder, bs):
     """Blocks of the band that the matrix does not store (first, middle and last of a row)
     are zeros of the factor, whatever its storage held before."""
     n, width = 30, 3
-    A = banded(n, bs, width, seed=7)
-    for i in range(n):
-        for j in (i - 3, i - 1, i + 2):  # the band's holes: its outer block, inner ones
-            if 0 <= j < n and (i + j) % 2 == 0:
-                A[i * bs : (i + 1) * bs, j * bs : (j + 1) * bs] = 0.0
+    A = with_holes(banded(n, bs, width, seed=7), bs, width)
     M = baij(A, bs)
     ksp = solver(M, folder)
     ksp.setUp()
