@@ -452,23 +452,24 @@ INLINE void bottom_pass(const half *h, int flagged)
       backward(B, flagged, k, lowest(B, k), k - 1, h->x);
 }
 
+/* One end's half of a pass (the bottom's or the top's), with the flags or without. */
+INLINE void end_pass(const half *h, int bottom)
+{
+  if (h->B->nonzero)
+    bottom ? bottom_pass(h, 1) : top_pass(h, 1);
+  else
+    bottom ? bottom_pass(h, 0) : top_pass(h, 0);
+}
+
 static void *top_half(void *argument)
 {
-  const half *h = argument;
-  if (h->B->nonzero)
-    top_pass(h, 1);
-  else
-    top_pass(h, 0);
+  end_pass(argument, 0);
   return 0;
 }
 
 static void *bottom_half(void *argument)
 {
-  const half *h = argument;
-  if (h->B->nonzero)
-    bottom_pass(h, 1);
-  else
-    bottom_pass(h, 0);
+  end_pass(argument, 1);
   return 0;
 }
 
