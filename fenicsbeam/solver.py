@@ -894,11 +894,12 @@ def _convergence_test(
     (quadratic convergence: the error left is far below the step). Stiff
     beams (EA/EI of 1e6 and more) reach the floor long before ``atol``: this saves two
     iterations per load step. The estimate's constant is not every discretisation's: the
-    residual of a long P2 or P3 beam stagnates above 1000 floors (a 3D P3 cantilever of 2000
-    elements at 1100 of them, with steps of 1e-14 of x), and Newton went on to its last
-    iteration. So a step below ``stol`` of x that no longer halves the residual converges
-    too, within 1e6 floors: Newton then moves x by its own round-off, and no iteration can
-    lower the residual any more. (One step that fails to halve a residual at the floor is
+    residual of a long P2 or P3 beam stagnates above 1000 floors (a planar P3 cantilever of
+    2000 elements at 1100 of them, its steps 1e-14 of x; a 3D one of 5000 at 1700, its steps
+    1.6e-12 of x: the residual's round-off through the soft bending), and Newton went on to
+    its last iteration. So a step below 1e-10 of x that no longer halves the residual
+    converges too, within 1e6 floors: Newton then only moves x by round-off, and no
+    iteration lowers the residual any more. (One step that fails to halve a residual at the floor is
     enough: the next is round-off again. Waiting for two cost the 1000-beam chain one
     iteration per load step, 14 against 12.)
 
@@ -944,7 +945,7 @@ def _convergence_test(
         quadratic = it > 1 and dx <= 1e-8 * xnorm and dx <= 1e-2 * steps[-2]
         if at_floor and (stagnant or quadratic):
             return reason.CONVERGED_SNORM_RELATIVE
-        if stagnant and dx <= stol * xnorm and fnorm <= 1e6 * max(tol, level):
+        if stagnant and dx <= 1e-10 * xnorm and fnorm <= 1e6 * max(tol, level):
             return reason.CONVERGED_SNORM_RELATIVE  # (round-off steps: see above)
         if it >= max_iterations:
             return reason.DIVERGED_MAX_IT

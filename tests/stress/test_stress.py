@@ -411,22 +411,25 @@ def test_thick_and_extremely_slender_cantilevers(slenderness):
     assert np.allclose(tip[:2], shearable_elastica_tip(2.0, ratio, ratio * 5 / 12), atol=3e-7)
 
 
-def test_a_long_p3_cantilever_converges_at_its_round_off_floor():
-    """2000 P3 elements (a tip force out of the beam's axis, in one load step): the residual
-    of the last iterations stagnates at about 1100 floors (the estimate's constant is not
-    this discretisation's), Newton's steps at 1e-14 of x. It converges there, in the
-    iterations a coarse beam takes, to the tip of 200 elements (1e-13 measured), instead of
-    failing after eight cuts."""
+@pytest.mark.parametrize(("formulation", "elements"), [("auto", 2000), ("3d", 5000)])
+def test_a_long_p3_cantilever_converges_at_its_round_off_floor(formulation, elements):
+    """P3 elements in their thousands (a tip force out of the beam's axis, in one load step;
+    "auto": the planar problem): the residual of the last iterations stagnates at 1100
+    (planar) and 1700 (3D) floors, the estimate's constant not being this discretisation's,
+    Newton's steps below 1e-10 of x. It converges there, in the iterations of a coarse beam,
+    to the tip of 200 elements (1e-13 measured), instead of failing after eight cuts."""
     from fenicsbeam.solver import Solver, discretise
 
     tips, reports = {}, {}
-    for elements in (200, 2000):
-        scene = cantilever(elements=elements, degree=3, section=isotropic(), force=(0, 2, 0.3),
-                           steps=1)  # fmt: skip
+    for n in (200, elements):
+        scene = cantilever(elements=n, degree=3, section=isotropic(), force=(0, 2, 0.3), steps=1)
+        scene = dataclasses.replace(
+            scene, solver=dataclasses.replace(scene.solver, formulation=formulation)
+        )
         solver = Solver(discretise(scene))
-        reports[elements] = solver.solve()
-        assert reports[elements].converged, reports[elements].message
-        tips[elements] = solver.problem.end_state("beam", "end")[0]
-    assert reports[2000].steps[-1].residual > 1e3 * solver._round_off_floor()  # (not at_floor)
-    assert reports[2000].newton_iterations == reports[200].newton_iterations == 7
-    assert np.abs(tips[2000] - tips[200]).max() < 1e-11
+        reports[n] = solver.solve()
+        assert reports[n].converged, reports[n].message
+        tips[n] = solver.problem.end_state("beam", "end")[0]
+    assert reports[elements].steps[-1].residual > 1e3 * solver._round_off_floor()  # (not at_floor)
+    assert reports[elements].newton_iterations == reports[200].newton_iterations == 7
+    assert np.abs(tips[elements] - tips[200]).max() < 1e-11

@@ -36,17 +36,22 @@ def test_never_stops_above_the_floor_or_with_large_steps():
 
 
 def test_round_off_steps_stop_a_stagnant_residual_above_1000_floors():
-    """A long P3 cantilever's last load step (3D, 2000 elements): its residual stagnates
-    at 1100 floors, its steps at 1e-14 of x; stopped at the first such step that does not
-    halve it, not above 1e6 floors nor with steps above ``stol``."""
-    floor = 2.98e-10
+    """Long P3 cantilevers' last load steps: their residuals stagnate at 1100 floors
+    (planar, 2000 elements, steps of 1e-14 of x) and 1700 (3D, 5000 elements, steps of
+    1.6e-12); stopped at the first step below 1e-10 of x that does not halve the residual,
+    not above 1e6 floors nor with larger steps."""
     fnorms = [7.9e-3, 1.97e-2, 3.574e-7, 3.448e-7, 3.439e-7, 3.312e-7, 3.374e-7]
     steps = [0.0, 2.6e-3, 4.4e-6, 1.05e-11, 3.65e-15, 8.1e-15, 7.6e-15]
-    history = list(zip(steps, fnorms, strict=True))
-    assert _run(history, floor=floor, stol=1e-12) == (4, REASON.CONVERGED_SNORM_RELATIVE)
-    assert _run(history, floor=floor, stol=1e-15) == (None, REASON.CONVERGED_ITERATING)
+    planar = list(zip(steps, fnorms, strict=True))
+    assert _run(planar, floor=2.98e-10) == (3, REASON.CONVERGED_SNORM_RELATIVE)
+    fnorms = [2.0, 4.6e3, 7.8e2, 1.9e2, 2.2, 3.7e-4, 1.366e-6, 1.384e-6, 1.379e-6]
+    steps = [0.0, 0.44, 0.18, 0.084, 7.2e-3, 7.3e-5, 1.9e-8, 1.6e-12, 1.6e-12]
+    solid = list(zip(steps, fnorms, strict=True))
+    assert _run(solid, floor=7.69e-10) == (7, REASON.CONVERGED_SNORM_RELATIVE)
+    larger = [(0.0, 1.0)] + [(1e-9, 1e-5)] * 30  # stagnant at 1e4 floors, steps of 1e-9
+    assert _run(larger, floor=1e-9) == (25, REASON.DIVERGED_MAX_IT)
     above = [(0.0, 1.0)] + [(1e-15, 2e-3)] * 30  # round-off steps, above 1e6 floors
-    assert _run(above, floor=1e-9, stol=1e-12) == (25, REASON.DIVERGED_MAX_IT)
+    assert _run(above, floor=1e-9) == (25, REASON.DIVERGED_MAX_IT)
 
 
 def test_a_quadratic_step_to_the_floor_stops_at_once():
