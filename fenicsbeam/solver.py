@@ -899,9 +899,9 @@ def _convergence_test(
     1.6e-12 of x: the residual's round-off through the soft bending), and Newton went on to
     its last iteration. So a step below 1e-10 of x that no longer halves the residual
     converges too, within 1e6 floors: Newton then only moves x by round-off, and no
-    iteration lowers the residual any more. (One step that fails to halve a residual at the floor is
-    enough: the next is round-off again. Waiting for two cost the 1000-beam chain one
-    iteration per load step, 14 against 12.)
+    iteration lowers the residual any more. (One step that fails to halve a residual at the
+    floor is enough: the next is round-off again. Waiting for two cost the 1000-beam chain
+    one iteration per load step, 14 against 12.)
 
     ``coordinates(snes)``, when given, is the factor (at least 1) by which the current
     coordinates exceed the scene's size; the floor grows with it. It is asked for only
