@@ -400,7 +400,7 @@ class Solver:
         limit = opts.max_iterations if max_iterations is None else max_iterations
         return _convergence_test(
             opts.rtol * self.force_scale, self._floor, opts.stol, limit,
-            coordinates=self._coordinate_scale(), step=self._step,
+            coordinates=self._coordinate_scale(), step=self._step, scale=self.force_scale,
         )  # fmt: skip
 
     def stability(self) -> int:
@@ -881,6 +881,7 @@ def _convergence_test(
     atol: float, floor: float, stol: float, max_iterations: int,
     coordinates: Callable[[PETSc.SNES], float] | None = None,
     step: _StepTolerance | None = None,
+    scale: float | None = None,
 ) -> Callable[[PETSc.SNES, int, tuple[float, float, float]], int]:  # fmt: skip
     """Residual below ``atol``, a Newton step below ``stol`` of x, or stagnation at round-off.
 
@@ -898,8 +899,11 @@ def _convergence_test(
     2000 elements at 1100 of them, its steps 1e-14 of x; a 3D one of 5000 at 1700, its steps
     1.6e-12 of x: the residual's round-off through the soft bending), and Newton went on to
     its last iteration. So a step below 1e-10 of x that no longer halves the residual
-    converges too, within 1e6 floors: Newton then only moves x by round-off, and no
-    iteration lowers the residual any more. (One step that fails to halve a residual at the
+    converges too, within 1e6 floors and below 1e-5 of ``scale`` (the full load's residual
+    in the reference configuration; no such step converges without it): Newton then only
+    moves x by round-off, and no iteration lowers the residual any more. (The bound on the
+    load keeps a stiff beam's step out: at EA/EI = 1e12, 1e-10 of x still moves its axial
+    forces by more than the load.) (One step that fails to halve a residual at the
     floor is enough: the next is round-off again. Waiting for two cost the 1000-beam chain
     one iteration per load step, 14 against 12.)
 
@@ -945,7 +949,8 @@ def _convergence_test(
         quadratic = it > 1 and dx <= 1e-8 * xnorm and dx <= 1e-2 * steps[-2]
         if at_floor and (stagnant or quadratic):
             return reason.CONVERGED_SNORM_RELATIVE
-        if stagnant and dx <= 1e-10 * xnorm and fnorm <= 1e6 * max(tol, level):
+        small = scale is not None and fnorm <= min(1e6 * max(tol, level), 1e-5 * scale)
+        if stagnant and dx <= 1e-10 * xnorm and small:
             return reason.CONVERGED_SNORM_RELATIVE  # (round-off steps: see above)
         if it >= max_iterations:
             return reason.DIVERGED_MAX_IT
