@@ -38,12 +38,13 @@ def banded(n: int, bs: int, width: int, seed: int = 0) -> np.ndarray:
 
 
 def with_holes(A: np.ndarray, bs: int, width: int) -> np.ndarray:
-    """``A`` with zero blocks inside its band (its outer block and inner ones, every other
-    row): blocks that the LU fills, and blocks that stay zero, as a P2 or P3 beam's do."""
+    """``A`` with zero blocks inside its band: in every other row, its first, its last and
+    the one left of the diagonal. Blocks that the LU fills, and blocks that stay zero, as a
+    P2 or P3 beam's do (the odd rows keep the band's width)."""
     n = A.shape[0] // bs
-    for i in range(n):
-        for j in (i - width, i - 1, i + width - 1):
-            if 0 <= j < n and j != i and (i + j) % 2 == 0:
+    for i in range(0, n, 2):
+        for j in (i - width, i - 1, i + width):
+            if 0 <= j < n:
                 A[i * bs : (i + 1) * bs, j * bs : (j + 1) * bs] = 0.0
     return A
 
